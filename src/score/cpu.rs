@@ -1,0 +1,186 @@
+//! The CPU scoring engine: a blocked, multi-threaded f32 GEMM (patches × exemplarsᵀ) fused
+//! with the per-class max, threshold, argmax and counts.
+//!
+//! Work is split into (image, row chunk) tasks over rayon's pool; each task runs one
+//! single-threaded SIMD sgemm into a thread-local scratch tile and reduces it at once, so
+//! the full score matrix never exists. The max of raw dots is scaled by the patch's inverse
+//! norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which normalises once per patch.
+
+use super::{
+    block_of_patch, count_classes, decide, redecide, validate_jobs, BackendKind, ExemplarSet,
+    ImageScore, Job, ScoreEngine, ScoreParams,
+};
+use crate::store::PatchStore;
+use crate::Result;
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Rows of one task; large enough that packing the exemplars costs little per GEMM.
+pub const DEFAULT_CHUNK_ROWS: usize = 256;
+
+/// The CPU backend. Uses rayon's global pool.
+#[derive(Debug, Clone)]
+pub struct CpuEngine {
+    /// Patch rows per task (default [`DEFAULT_CHUNK_ROWS`]).
+    pub chunk_rows: usize,
+}
+
+impl Default for CpuEngine {
+    fn default() -> Self {
+        Self {
+            chunk_rows: DEFAULT_CHUNK_ROWS,
+        }
+    }
+}
+
+/// A job's classes packed into one `[m_total, dim]` unit matrix with column ranges.
+struct Packed {
+    unit: Vec<f32>,
+    ranges: Vec<(usize, usize)>,
+}
+
+fn pack(classes: &[&ExemplarSet], dim: usize) -> Packed {
+    let total: usize = classes.iter().map(|s| s.len()).sum();
+    let mut unit = Vec::with_capacity(total * dim);
+    let mut ranges = Vec::with_capacity(classes.len());
+    for set in classes {
+        let start = unit.len() / dim;
+        unit.extend_from_slice(set.unit());
+        ranges.push((start, start + set.len()));
+    }
+    Packed { unit, ranges }
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `c[rows, n] = a[rows, k] · b[n, k]ᵀ`, row-major, single-threaded SIMD.
+pub fn gemm_nt(a: &[f32], b: &[f32], rows: usize, n: usize, k: usize, c: &mut [f32]) {
+    assert!(a.len() >= rows * k && b.len() >= n * k && c.len() >= rows * n);
+    if rows == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the asserts above bound every access of the strided views.
+    unsafe {
+        matrixmultiply::sgemm(
+            rows,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            1,
+            k as isize,
+            0.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+impl CpuEngine {
+    /// Scores rows `first..first+class.len()` of one image into `class`/`score`; returns
+    /// how many were re-decided in f64.
+    #[allow(clippy::too_many_arguments)]
+    fn score_rows(
+        &self,
+        store: &PatchStore,
+        job: &Job<'_>,
+        packed: &Packed,
+        params: &ScoreParams,
+        first: usize,
+        class: &mut [u8],
+        score: &mut [f32],
+    ) -> u32 {
+        let dim = store.dim();
+        let rows = class.len();
+        let n = packed.unit.len() / dim;
+        let image = store.image(job.image);
+        let a = &image[first * dim..(first + rows) * dim];
+        let inv = &store.inv_norms(job.image)[first..first + rows];
+        let classes = packed.ranges.len();
+        SCRATCH.with(|cell| {
+            let mut tile = cell.borrow_mut();
+            tile.clear();
+            tile.resize(rows * n, 0.0);
+            gemm_nt(a, &packed.unit, rows, n, dim, &mut tile);
+            let mut redecided = 0;
+            let mut per_class = vec![0.0f32; classes];
+            for r in 0..rows {
+                let dots = &tile[r * n..(r + 1) * n];
+                for (c, &(lo, hi)) in packed.ranges.iter().enumerate() {
+                    per_class[c] = if lo == hi {
+                        0.0
+                    } else {
+                        dots[lo..hi].iter().copied().fold(f32::MIN, f32::max) * inv[r]
+                    };
+                }
+                let d = decide(&per_class, &params.sigma, params.epsilon);
+                if d.near {
+                    let x = store.patch(job.image, first + r);
+                    (class[r], score[r]) = redecide(x, &job.classes, &params.sigma);
+                    redecided += 1;
+                } else {
+                    class[r] = d.class;
+                    score[r] = d.score;
+                }
+            }
+            redecided
+        })
+    }
+}
+
+impl ScoreEngine for CpuEngine {
+    fn kind(&self) -> BackendKind {
+        BackendKind::Cpu
+    }
+
+    fn describe(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+
+    fn score(
+        &self,
+        store: &PatchStore,
+        jobs: &[Job<'_>],
+        params: &ScoreParams,
+    ) -> Result<Vec<ImageScore>> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let side = validate_jobs(store, jobs, params)?;
+        let block_of = block_of_patch(side, params.split);
+        let p = store.patches();
+        let chunk = self.chunk_rows.max(1);
+        let dim = store.dim();
+        Ok(jobs
+            .par_iter()
+            .map(|job| {
+                let packed = pack(&job.classes, dim);
+                let mut class = vec![0u8; p];
+                let mut score = vec![0.0f32; p];
+                let redecided: u32 = class
+                    .par_chunks_mut(chunk)
+                    .zip(score.par_chunks_mut(chunk))
+                    .enumerate()
+                    .map(|(i, (cls, sc))| {
+                        self.score_rows(store, job, &packed, params, i * chunk, cls, sc)
+                    })
+                    .sum();
+                let (counts, block_counts) =
+                    count_classes(&class, &block_of, job.classes.len(), params.split);
+                ImageScore {
+                    class,
+                    score,
+                    counts,
+                    block_counts,
+                    redecided,
+                }
+            })
+            .collect())
+    }
+}

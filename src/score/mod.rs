@@ -1,0 +1,345 @@
+//! Scoring (Eq. 4–8): per patch, the cosine-max against each class's exemplars, the
+//! thresholds, the argmax class with its tie rule, and class counts per image and per
+//! sub-block.
+//!
+//! One trait, [`ScoreEngine`], has a CPU backend ([`cpu`]) and a wgpu backend. Both return
+//! identical class decisions: any patch whose f32 score lies within `epsilon` of a threshold
+//! or of a class tie is re-decided here in f64 ([`decide_exact`]), so float summation order
+//! never changes a decision.
+
+pub mod cpu;
+pub mod reference;
+
+use crate::store::{grid_side, PatchStore};
+use crate::{Error, Result};
+
+/// One class's exemplar embeddings `[m, dim]`, kept raw (for the f64 re-decision) and
+/// unit-normalised (for the f32 engines). A zero exemplar stays zero: cosine 0.
+#[derive(Debug, Clone)]
+pub struct ExemplarSet {
+    dim: usize,
+    raw: Vec<f32>,
+    unit: Vec<f32>,
+}
+
+impl ExemplarSet {
+    /// Refuses NaN or Inf and a length that is not a multiple of `dim`; `what` names the
+    /// source in errors. An empty set is allowed and scores 0 everywhere.
+    pub fn new(what: &str, raw: Vec<f32>, dim: usize) -> Result<Self> {
+        if dim == 0 || raw.len() % dim != 0 {
+            return Err(Error::input(
+                what,
+                format!("{} values do not form rows of dim {dim}", raw.len()),
+            ));
+        }
+        crate::store::check_finite(what, &raw, dim, "exemplar", None)?;
+        let unit = unit_rows(&raw, dim);
+        Ok(Self { dim, raw, unit })
+    }
+
+    /// Builds a set from whole rows, such as patches taken from a store.
+    pub fn from_rows<'a>(
+        what: &str,
+        rows: impl IntoIterator<Item = &'a [f32]>,
+        dim: usize,
+    ) -> Result<Self> {
+        let mut raw = Vec::new();
+        for row in rows {
+            raw.extend_from_slice(row);
+        }
+        Self::new(what, raw, dim)
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    pub fn len(&self) -> usize {
+        self.raw.len() / self.dim
+    }
+    pub fn is_empty(&self) -> bool {
+        self.raw.is_empty()
+    }
+    /// The raw rows, `[m, dim]`.
+    pub fn raw(&self) -> &[f32] {
+        &self.raw
+    }
+    /// The unit-normalised rows, `[m, dim]` (zero rows stay zero).
+    pub fn unit(&self) -> &[f32] {
+        &self.unit
+    }
+    pub fn row(&self, j: usize) -> &[f32] {
+        &self.raw[j * self.dim..(j + 1) * self.dim]
+    }
+}
+
+/// Normalises each row to unit length in f64 and rounds to f32; zero rows stay zero.
+pub fn unit_rows(raw: &[f32], dim: usize) -> Vec<f32> {
+    let mut unit = Vec::with_capacity(raw.len());
+    for row in raw.chunks_exact(dim) {
+        let inv = crate::store::inverse_norm(row) as f64;
+        unit.extend(row.iter().map(|&v| (v as f64 * inv) as f32));
+    }
+    unit
+}
+
+/// The parameters of Eq. 6–8 and of the counting.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoreParams {
+    /// Threshold σ_c per class, in class order. Default `[0.3, 0.1]` (target, context).
+    pub sigma: Vec<f32>,
+    /// Sub-blocks per side of the patch grid. Default 3 (the 3×3 neighbourhood).
+    pub split: usize,
+    /// Half-width of the band around a threshold or a class tie inside which a decision is
+    /// re-made in f64. Default [`ScoreParams::epsilon_for_dim`], a bound on f32 dot error.
+    pub epsilon: f32,
+}
+
+impl ScoreParams {
+    /// Target and context thresholds from the paper, split 3, and epsilon for `dim`.
+    pub fn paper(dim: usize) -> Self {
+        Self {
+            sigma: vec![0.3, 0.1],
+            split: 3,
+            epsilon: Self::epsilon_for_dim(dim),
+        }
+    }
+
+    /// A bound on the error of an f32 cosine of length `dim` between unit vectors
+    /// (about `2·dim·2⁻²⁴`, plus the rounding of the normalisation).
+    pub fn epsilon_for_dim(dim: usize) -> f32 {
+        1e-6 + 2.0 * dim as f32 * f32::EPSILON / 2.0
+    }
+
+    /// Checks the parameters against a patch count and a class count.
+    pub fn validate(&self, patches: usize, classes: usize) -> Result<usize> {
+        let side = grid_side("patches", patches)?;
+        if classes == 0 || classes > 255 {
+            return Err(Error::config("classes", classes, "need 1 to 255 classes"));
+        }
+        if self.sigma.len() != classes {
+            return Err(Error::config(
+                "sigma",
+                format!("{:?}", self.sigma),
+                format!("need one threshold per class ({classes})"),
+            ));
+        }
+        if let Some(s) = self
+            .sigma
+            .iter()
+            .find(|s| !(s.is_finite() && (0.0..=1.0).contains(*s)))
+        {
+            return Err(Error::config("sigma", s, "thresholds lie in [0, 1]"));
+        }
+        if self.split == 0 || self.split > side {
+            return Err(Error::config(
+                "split",
+                self.split,
+                format!("must lie in 1..={side} for a {side}×{side} patch grid"),
+            ));
+        }
+        if !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
+            return Err(Error::config("epsilon", self.epsilon, "must be ≥ 0"));
+        }
+        Ok(side)
+    }
+}
+
+/// One image to score against one list of class exemplar sets (class k is index k-1 of the
+/// 1-based class ids).
+#[derive(Debug, Clone)]
+pub struct Job<'a> {
+    pub image: usize,
+    pub classes: Vec<&'a ExemplarSet>,
+}
+
+/// The decisions for one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageScore {
+    /// Per patch: 0 for none, k for the k-th class (1-based).
+    pub class: Vec<u8>,
+    /// Per patch: the thresholded score of the chosen class, or 0.
+    pub score: Vec<f32>,
+    /// Patches per class, `[classes]` (Eq. 8).
+    pub counts: Vec<u32>,
+    /// Patches per sub-block and class, `[split, split, classes]`, row-major.
+    pub block_counts: Vec<u32>,
+    /// How many patches were re-decided in f64 because they lay within epsilon of a
+    /// threshold or a tie.
+    pub redecided: u32,
+}
+
+/// Which implementation an engine is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendKind {
+    Cpu,
+    Gpu,
+}
+
+impl BackendKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BackendKind::Cpu => "cpu",
+            BackendKind::Gpu => "gpu",
+        }
+    }
+}
+
+/// A scoring backend. Every backend gives the same `class` and counts for the same input.
+pub trait ScoreEngine: Send + Sync {
+    fn kind(&self) -> BackendKind;
+    /// The device in words, for notices and bench records.
+    fn describe(&self) -> String;
+    /// Scores every patch of each job's image against the job's classes.
+    fn score(
+        &self,
+        store: &PatchStore,
+        jobs: &[Job<'_>],
+        params: &ScoreParams,
+    ) -> Result<Vec<ImageScore>>;
+}
+
+/// Checks jobs against the store and the parameters; returns the patch grid side.
+pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams) -> Result<usize> {
+    let mut side = grid_side("store", store.patches())?;
+    for (j, job) in jobs.iter().enumerate() {
+        if job.image >= store.images() {
+            return Err(Error::input(
+                format!("job {j}"),
+                format!("image {} but the store has {}", job.image, store.images()),
+            ));
+        }
+        side = params.validate(store.patches(), job.classes.len())?;
+        for (c, set) in job.classes.iter().enumerate() {
+            if set.dim() != store.dim() {
+                return Err(Error::input(
+                    format!("job {j} class {}", c + 1),
+                    format!(
+                        "exemplars have dim {} but patches have dim {}",
+                        set.dim(),
+                        store.dim()
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(side)
+}
+
+/// Sub-block boundaries along one side: `round(k·side/split)` for k = 0..=split
+/// (0, 12, 25, 37 for side 37, split 3), rounding halves up.
+pub fn block_bounds(side: usize, split: usize) -> Vec<usize> {
+    (0..=split)
+        .map(|k| (2 * k * side + split) / (2 * split))
+        .collect()
+}
+
+/// Sub-block index (`row_block·split + col_block`) of every patch of a `side×side` grid.
+pub fn block_of_patch(side: usize, split: usize) -> Vec<u32> {
+    let bounds = block_bounds(side, split);
+    let band = |i: usize| (0..split).find(|&b| i < bounds[b + 1]).unwrap_or(split - 1);
+    let bands: Vec<usize> = (0..side).map(band).collect();
+    let mut out = Vec::with_capacity(side * side);
+    for r in 0..side {
+        for c in 0..side {
+            out.push((bands[r] * split + bands[c]) as u32);
+        }
+    }
+    out
+}
+
+/// The outcome of Eq. 6–7 for one patch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    pub class: u8,
+    pub score: f32,
+    /// True where some score lies within epsilon of its threshold or of the runner-up.
+    pub near: bool,
+}
+
+/// Thresholds and takes the argmax of per-class f32 cosine-max scores. An exact tie goes
+/// to the lower class index; every thresholded score 0 means class 0 (none).
+pub fn decide(scores: &[f32], sigma: &[f32], epsilon: f32) -> Decision {
+    let mut best = 0.0f32;
+    let mut class = 0u8;
+    let mut runner_up = 0.0f32;
+    let mut near = false;
+    for (c, (&s, &sig)) in scores.iter().zip(sigma).enumerate() {
+        near |= (s - sig).abs() <= epsilon;
+        let t = if s >= sig { s } else { 0.0 };
+        if t > best {
+            runner_up = best;
+            best = t;
+            class = c as u8 + 1;
+        } else if t > runner_up {
+            runner_up = t;
+        }
+    }
+    near |= runner_up > 0.0 && best - runner_up <= epsilon;
+    Decision {
+        class,
+        score: best,
+        near,
+    }
+}
+
+/// The same rule in f64, for patches re-decided exactly.
+pub fn decide_exact(scores: &[f64], sigma: &[f32]) -> (u8, f32) {
+    let mut best = 0.0f64;
+    let mut class = 0u8;
+    for (c, (&s, &sig)) in scores.iter().zip(sigma).enumerate() {
+        let t = if s >= sig as f64 { s } else { 0.0 };
+        if t > best {
+            best = t;
+            class = c as u8 + 1;
+        }
+    }
+    (class, best as f32)
+}
+
+/// Cosine in f64 from raw f32 vectors; 0 where either norm is 0.
+pub fn cosine_f64(x: &[f32], q: &[f32]) -> f64 {
+    let (mut xq, mut xx, mut qq) = (0.0f64, 0.0f64, 0.0f64);
+    for (&a, &b) in x.iter().zip(q) {
+        let (a, b) = (a as f64, b as f64);
+        xq += a * b;
+        xx += a * a;
+        qq += b * b;
+    }
+    if xx == 0.0 || qq == 0.0 {
+        0.0
+    } else {
+        xq / (xx.sqrt() * qq.sqrt())
+    }
+}
+
+/// Eq. 5 in f64 for one patch and every class: the max cosine over each class's exemplars
+/// (0 for an empty class).
+pub fn exact_class_scores(x: &[f32], classes: &[&ExemplarSet]) -> Vec<f64> {
+    classes
+        .iter()
+        .map(|set| {
+            (0..set.len())
+                .map(|j| cosine_f64(x, set.row(j)))
+                .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))))
+                .unwrap_or(0.0)
+        })
+        .collect()
+}
+
+/// Re-decides one patch in f64 (the shared fallback every backend uses near a boundary).
+pub fn redecide(x: &[f32], classes: &[&ExemplarSet], sigma: &[f32]) -> (u8, f32) {
+    decide_exact(&exact_class_scores(x, classes), sigma)
+}
+
+/// Counts classes per image and per sub-block from per-patch classes.
+pub fn count_classes(class: &[u8], block_of: &[u32], classes: usize, split: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut counts = vec![0u32; classes];
+    let mut blocks = vec![0u32; split * split * classes];
+    for (&c, &b) in class.iter().zip(block_of) {
+        if c > 0 {
+            counts[c as usize - 1] += 1;
+            blocks[b as usize * classes + c as usize - 1] += 1;
+        }
+    }
+    (counts, blocks)
+}

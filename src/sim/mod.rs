@@ -1,0 +1,3 @@
+//! Trials in lockstep, rewards and reward curves.
+
+pub mod curves;
