@@ -26,7 +26,7 @@ impl ExemplarSet {
     /// Refuses NaN or Inf and a length that is not a multiple of `dim`; `what` names the
     /// source in errors. An empty set is allowed and scores 0 everywhere.
     pub fn new(what: &str, raw: Vec<f32>, dim: usize) -> Result<Self> {
-        if dim == 0 || raw.len() % dim != 0 {
+        if dim == 0 || !raw.len().is_multiple_of(dim) {
             return Err(Error::input(
                 what,
                 format!("{} values do not form rows of dim {dim}", raw.len()),

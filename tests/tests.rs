@@ -1,0 +1,3 @@
+//! The one integration-test binary: a module per area, shared helpers in `common`.
+
+mod common;
