@@ -332,7 +332,12 @@ pub fn redecide(x: &[f32], classes: &[&ExemplarSet], sigma: &[f32]) -> (u8, f32)
 }
 
 /// Counts classes per image and per sub-block from per-patch classes.
-pub fn count_classes(class: &[u8], block_of: &[u32], classes: usize, split: usize) -> (Vec<u32>, Vec<u32>) {
+pub fn count_classes(
+    class: &[u8],
+    block_of: &[u32],
+    classes: usize,
+    split: usize,
+) -> (Vec<u32>, Vec<u32>) {
     let mut counts = vec![0u32; classes];
     let mut blocks = vec![0u32; split * split * classes];
     for (&c, &b) in class.iter().zip(block_of) {

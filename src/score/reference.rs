@@ -16,7 +16,11 @@ pub fn class_scores(store: &PatchStore, job: &Job<'_>) -> Vec<Vec<f64>> {
 }
 
 /// Scores jobs exactly; the result has the same layout as any engine's.
-pub fn score(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams) -> Result<Vec<ImageScore>> {
+pub fn score(
+    store: &PatchStore,
+    jobs: &[Job<'_>],
+    params: &ScoreParams,
+) -> Result<Vec<ImageScore>> {
     let side = validate_jobs(store, jobs, params)?;
     let block_of = block_of_patch(side, params.split);
     Ok(jobs

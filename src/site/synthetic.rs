@@ -1,0 +1,610 @@
+//! The embedded default: a seeded synthetic reef that needs no downloads.
+//!
+//! Two sites follow the paper's account of St. John, USVI:
+//! - `sparse` (like Yawzi Point): a fringing hard-bottom zone along the south side, with a
+//!   sand and seagrass plain to the north; each species clusters in its own part of the
+//!   hard bottom, and the look of the seafloor drifts strongly across the site.
+//! - `uniform` (like Tektite): a spur-and-groove mosaic in which every habitat, and so every
+//!   species, recurs in patches over the whole site; the look drifts little.
+//!
+//! The seafloor is a raster at patch resolution. Each raster cell has a habitat drawn from
+//! smooth habitat fields, a coverage by each species' colonies (clustered discs whose
+//! density follows the species' preferred habitats), and a base embedding:
+//! `a·mean + b·habitat + g·style(x) + t·texture`, where `style(x)` is a smooth field of
+//! directions (light, depth, algal film) and `texture` is per cell. A colony replaces the
+//! habitat part in proportion to its coverage. Each image patch is the base embedding of the
+//! raster cell under it plus per-image view noise, so overlapping images agree. Cosines land
+//! in DINOv2-like ranges: near 0 for unrelated patches, 0.2–0.6 within a habitat or a
+//! neighbourhood, and 0.4–0.7 between colonies of one species.
+
+use super::{candidate_images, Grid, ImageMeta, Site};
+use crate::store::PatchStore;
+use crate::{Error, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Which of the two embedded sites.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SiteKind {
+    Sparse,
+    Uniform,
+}
+
+impl SiteKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            SiteKind::Sparse => "sparse",
+            SiteKind::Uniform => "uniform",
+        }
+    }
+    pub const ALL: [SiteKind; 2] = [SiteKind::Sparse, SiteKind::Uniform];
+}
+
+/// The three target species, in the order of every per-species array.
+pub const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];
+
+/// Habitats of the model; the first three are soft bottom, the rest hard substrate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Habitat {
+    Sand = 0,
+    Seagrass = 1,
+    Rubble = 2,
+    Pavement = 3,
+    Reef = 4,
+    Sponge = 5,
+}
+const HABITATS: usize = 6;
+
+impl Habitat {
+    pub fn is_hard(self) -> bool {
+        matches!(self, Habitat::Pavement | Habitat::Reef | Habitat::Sponge)
+    }
+    fn from_index(i: usize) -> Habitat {
+        [
+            Habitat::Sand,
+            Habitat::Seagrass,
+            Habitat::Rubble,
+            Habitat::Pavement,
+            Habitat::Reef,
+            Habitat::Sponge,
+        ][i]
+    }
+}
+
+/// How a synthetic site is built. Defaults give the paper's geometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntheticSpec {
+    pub kind: SiteKind,
+    /// Seeds layout, colonies and noise (default 0).
+    pub seed: u64,
+    /// Cells per side of the square grid (default 30).
+    pub grid: usize,
+    /// Side of the site in metres (default 20).
+    pub site_m: f64,
+    /// Patches per side of each image (default 37, DINOv2 at 518 px with 14 px patches).
+    pub patch_side: usize,
+    /// Embedding dimension (default 768, ViT-B).
+    pub dim: usize,
+    /// Image footprint in cells per side (default 3, one camera footprint).
+    pub footprint_cells: usize,
+}
+
+impl SyntheticSpec {
+    pub fn new(kind: SiteKind) -> Self {
+        Self {
+            kind,
+            seed: 0,
+            grid: 30,
+            site_m: 20.0,
+            patch_side: 37,
+            dim: 768,
+            footprint_cells: 3,
+        }
+    }
+}
+
+/// Norm² shares of the embedding's parts (they sum to about 0.61 for habitat patches).
+const MEAN_W: f32 = 0.1; // a, shared by every patch
+const HABITAT_W: f32 = 0.316; // b, habitat identity
+const SPECIES_W: f32 = 0.67; // b_s, a colony's identity
+const STYLE_W: f32 = 0.447; // g, the local look
+const TEXTURE_W: f32 = 0.447; // t, per raster cell
+const VIEW_W: f32 = 0.316; // v, per image patch
+/// Seed of the appearance model, shared by both sites so a habitat looks alike in both.
+const APPEARANCE_SEED: u64 = 0xDEE9_5EA5;
+/// Pixels per metre of the camera (518 px over a 2 m footprint).
+const PX_PER_M: f64 = 259.0;
+
+/// A smooth field as a sum of Gaussian bumps `(x, y, sigma, amplitude)`.
+#[derive(Debug, Clone, Default)]
+struct Field(Vec<(f64, f64, f64, f64)>);
+
+impl Field {
+    fn at(&self, x: f64, y: f64) -> f64 {
+        self.0
+            .iter()
+            .map(|&(cx, cy, s, a)| {
+                a * (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp()
+            })
+            .sum()
+    }
+}
+
+/// Per species: radius range of a colony (m), clusters, colonies per cluster, cluster spread
+/// (m), and preference weight per habitat.
+struct SpeciesModel {
+    radius: (f64, f64),
+    clusters: usize,
+    per_cluster: f64,
+    spread: f64,
+    prefers: [f64; HABITATS],
+}
+
+fn species_models() -> [SpeciesModel; 3] {
+    [
+        // Gorgonia ventalina, sea fan: hard pavement and sponge gardens.
+        SpeciesModel {
+            radius: (0.10, 0.25),
+            clusters: 14,
+            per_cluster: 4.0,
+            spread: 0.6,
+            prefers: [0.0, 0.0, 0.05, 1.0, 0.15, 0.7],
+        },
+        // Orbicella annularis, boulder star coral: reef framework.
+        SpeciesModel {
+            radius: (0.15, 0.35),
+            clusters: 12,
+            per_cluster: 3.0,
+            spread: 0.5,
+            prefers: [0.0, 0.0, 0.0, 0.15, 1.0, 0.2],
+        },
+        // Antillogorgia, sea plumes: rubble and the edge of the pavement.
+        SpeciesModel {
+            radius: (0.07, 0.18),
+            clusters: 16,
+            per_cluster: 5.0,
+            spread: 0.7,
+            prefers: [0.0, 0.05, 1.0, 0.5, 0.0, 0.3],
+        },
+    ]
+}
+
+/// Habitat fields and the style length scale of a site.
+struct Layout {
+    habitat: [Field; HABITATS],
+    style_scale_m: f64,
+    style_centres: usize,
+}
+
+fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
+    let s = site_m / 20.0;
+    match kind {
+        SiteKind::Sparse => {
+            let f = |v: &[(f64, f64, f64, f64)]| {
+                Field(
+                    v.iter()
+                        .map(|&(x, y, r, a)| (x * s, y * s, r * s, a))
+                        .collect(),
+                )
+            };
+            Layout {
+                habitat: [
+                    f(&[(10.0, 1.0, 6.0, 1.0), (17.0, 7.0, 3.0, 0.8)]),
+                    f(&[(4.0, 4.0, 3.5, 1.0), (14.0, 3.0, 3.0, 0.8)]),
+                    f(&[
+                        (3.0, 10.5, 2.5, 0.9),
+                        (10.0, 10.0, 2.5, 0.9),
+                        (17.0, 11.0, 2.0, 0.8),
+                    ]),
+                    f(&[(4.0, 16.0, 3.0, 1.0), (9.0, 19.0, 2.5, 0.9)]),
+                    f(&[(15.5, 16.0, 2.5, 1.0), (19.0, 19.5, 2.0, 0.9)]),
+                    f(&[(2.0, 19.0, 2.0, 0.9), (8.0, 14.0, 1.8, 0.8)]),
+                ],
+                style_scale_m: 2.5 * s,
+                style_centres: 40,
+            }
+        }
+        SiteKind::Uniform => {
+            let mut bumps = |n: usize, r: (f64, f64)| {
+                Field(
+                    (0..n)
+                        .map(|_| {
+                            (
+                                rng.random_range(0.0..site_m),
+                                rng.random_range(0.0..site_m),
+                                rng.random_range(r.0..r.1) * s,
+                                rng.random_range(0.7..1.0),
+                            )
+                        })
+                        .collect(),
+                )
+            };
+            Layout {
+                habitat: [
+                    bumps(10, (1.2, 2.0)),
+                    bumps(3, (1.0, 1.6)),
+                    bumps(8, (1.0, 1.6)),
+                    bumps(9, (1.2, 2.0)),
+                    bumps(9, (1.2, 2.0)),
+                    bumps(7, (1.0, 1.5)),
+                ],
+                style_scale_m: 7.0 * s,
+                style_centres: 12,
+            }
+        }
+    }
+}
+
+/// Softmax sharpness of the habitat composition.
+const COMPOSITION_BETA: f64 = 5.0;
+
+fn composition(layout: &Layout, x: f64, y: f64) -> [f64; HABITATS] {
+    let mut c = [0.0; HABITATS];
+    for (h, f) in layout.habitat.iter().enumerate() {
+        c[h] = COMPOSITION_BETA * f.at(x, y);
+    }
+    let m = c.iter().copied().fold(f64::MIN, f64::max);
+    let mut z = 0.0;
+    for v in &mut c {
+        *v = (*v - m).exp();
+        z += *v;
+    }
+    c.map(|v| v / z)
+}
+
+/// A seeded stream per purpose and index, so generation is parallel and deterministic.
+fn stream(seed: u64, purpose: u64, index: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(purpose.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index);
+    rng
+}
+
+/// Adds `w·u` where `u` has i.i.d. uniform components of variance `1/dim` (norm ≈ 1).
+fn add_noise(out: &mut [f32], w: f32, rng: &mut ChaCha8Rng) {
+    let scale = w * (3.0 / out.len() as f32).sqrt();
+    for v in out {
+        *v += scale * rng.random_range(-1.0f32..1.0);
+    }
+}
+
+fn random_unit(dim: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let mut v = vec![0.0; dim];
+    add_noise(&mut v, 1.0, rng);
+    let inv = crate::store::inverse_norm(&v);
+    v.iter_mut().for_each(|x| *x *= inv);
+    v
+}
+
+/// The appearance model: a mean direction, habitat and species prototypes (with designed
+/// similarities between look-alikes), and the style basis.
+struct Appearance {
+    mean: Vec<f32>,
+    habitat: Vec<Vec<f32>>,
+    species: Vec<Vec<f32>>,
+    style: Vec<Vec<f32>>,
+}
+
+fn appearance(dim: usize, style_centres: usize) -> Appearance {
+    let mut rng = stream(APPEARANCE_SEED, 1, dim as u64);
+    let base: Vec<Vec<f32>> = (0..HABITATS + 3)
+        .map(|_| random_unit(dim, &mut rng))
+        .collect();
+    let mix = |parts: &[(usize, f32)]| {
+        let mut v = vec![0.0f32; dim];
+        for &(i, w) in parts {
+            v.iter_mut().zip(&base[i]).for_each(|(a, b)| *a += w * b);
+        }
+        let inv = crate::store::inverse_norm(&v);
+        v.iter_mut().for_each(|x| *x *= inv);
+        v
+    };
+    let habitat = vec![
+        mix(&[(0, 1.0)]),
+        mix(&[(1, 0.95), (0, 0.3)]),
+        mix(&[(2, 0.85), (3, 0.4), (0, 0.3)]),
+        mix(&[(3, 1.0)]),
+        mix(&[(4, 0.9), (3, 0.4)]),
+        mix(&[(5, 0.9), (4, 0.35)]),
+    ];
+    let g = HABITATS;
+    let species = vec![
+        mix(&[(g, 0.9), (g + 2, 0.4)]),
+        mix(&[(g + 1, 0.95), (4, 0.3)]),
+        mix(&[(g + 2, 0.9), (g, 0.4)]),
+    ];
+    let style = (0..style_centres)
+        .map(|_| random_unit(dim, &mut rng))
+        .collect();
+    Appearance {
+        mean: random_unit(dim, &mut rng),
+        habitat,
+        species,
+        style,
+    }
+}
+
+/// A colony disc of one species.
+#[derive(Debug, Clone, Copy)]
+struct Colony {
+    x: f64,
+    y: f64,
+    r: f64,
+    species: usize,
+}
+
+fn colonies(layout: &Layout, spec: &SyntheticSpec, rng: &mut ChaCha8Rng) -> Vec<Colony> {
+    let m = spec.site_m;
+    let mut out = Vec::new();
+    for (s, model) in species_models().iter().enumerate() {
+        let density = |x: f64, y: f64| -> f64 {
+            let c = composition(layout, x, y);
+            c.iter().zip(&model.prefers).map(|(c, p)| p * c * c).sum()
+        };
+        let mut placed = 0;
+        let mut tries = 0;
+        while placed < model.clusters && tries < 100_000 {
+            tries += 1;
+            let (x, y) = (rng.random_range(0.0..m), rng.random_range(0.0..m));
+            if rng.random::<f64>() >= density(x, y) {
+                continue;
+            }
+            placed += 1;
+            // Poisson-ish cluster size via geometric draws around the mean.
+            let n = 1
+                + (0..(2.0 * model.per_cluster) as usize)
+                    .filter(|_| rng.random::<f64>() < 0.5)
+                    .count();
+            for _ in 0..n {
+                let (dx, dy) = (
+                    rng.random_range(-1.0..1.0) * model.spread,
+                    rng.random_range(-1.0..1.0) * model.spread,
+                );
+                let (cx, cy) = (x + dx, y + dy);
+                if !(0.0..m).contains(&cx) || !(0.0..m).contains(&cy) {
+                    continue;
+                }
+                if rng.random::<f64>() < density(cx, cy).sqrt() {
+                    let r = rng.random_range(model.radius.0..model.radius.1);
+                    out.push(Colony {
+                        x: cx,
+                        y: cy,
+                        r,
+                        species: s,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The seafloor raster: a margin of one footprint around the site, at patch resolution.
+struct Raster {
+    origin: f64,
+    res: f64,
+    side: usize,
+    habitat: Vec<Habitat>,
+    /// `[cells, species]` coverage in 0..=1.
+    cover: Vec<f32>,
+    /// `[cells, dim]` base embeddings.
+    base: Vec<f32>,
+}
+
+impl Raster {
+    fn index(&self, x: f64, y: f64) -> usize {
+        let ix = (((x - self.origin) / self.res).floor().max(0.0) as usize).min(self.side - 1);
+        let iy = (((y - self.origin) / self.res).floor().max(0.0) as usize).min(self.side - 1);
+        iy * self.side + ix
+    }
+    fn centre(&self, i: usize) -> (f64, f64) {
+        (
+            self.origin + ((i % self.side) as f64 + 0.5) * self.res,
+            self.origin + ((i / self.side) as f64 + 0.5) * self.res,
+        )
+    }
+}
+
+fn raster(spec: &SyntheticSpec, layout: &Layout, cols: &[Colony], app: &Appearance) -> Raster {
+    let footprint_m = spec.site_m / spec.grid as f64 * spec.footprint_cells as f64;
+    let res = footprint_m / spec.patch_side as f64;
+    let margin = footprint_m / 2.0 + res;
+    let side = ((spec.site_m + 2.0 * margin) / res).ceil() as usize;
+    let origin = -margin;
+    let n = side * side;
+    let dim = spec.dim;
+    let blob = 4usize; // raster cells per habitat blob side (~20 cm)
+    let blobs = side.div_ceil(blob);
+    // Gumbel draws per blob and habitat: argmax(log p + G) samples from the composition.
+    let mut grng = stream(spec.seed, 2, 0);
+    let gumbel: Vec<f64> = (0..blobs * blobs * HABITATS)
+        .map(|_| -(-(grng.random::<f64>().max(1e-12)).ln()).ln())
+        .collect();
+    let style_centres: Vec<(f64, f64)> = {
+        let mut r = stream(spec.seed, 3, 0);
+        (0..app.style.len())
+            .map(|_| {
+                (
+                    r.random_range(-margin..spec.site_m + margin),
+                    r.random_range(-margin..spec.site_m + margin),
+                )
+            })
+            .collect()
+    };
+    let ls2 = 2.0 * layout.style_scale_m.powi(2);
+    let mut habitat = vec![Habitat::Sand; n];
+    let mut cover = vec![0.0f32; n * 3];
+    let mut base = vec![0.0f32; n * dim];
+    let r0 = Raster {
+        origin,
+        res,
+        side,
+        habitat: Vec::new(),
+        cover: Vec::new(),
+        base: Vec::new(),
+    };
+    base.par_chunks_mut(dim)
+        .zip(habitat.par_iter_mut())
+        .zip(cover.par_chunks_mut(3))
+        .enumerate()
+        .for_each(|(i, ((e, hab), cov))| {
+            let (x, y) = r0.centre(i);
+            let comp = composition(layout, x, y);
+            let b = ((i / side) / blob) * blobs + (i % side) / blob;
+            let h = (0..HABITATS)
+                .max_by(|&p, &q| {
+                    let sp = comp[p].max(1e-300).ln() + gumbel[b * HABITATS + p];
+                    let sq = comp[q].max(1e-300).ln() + gumbel[b * HABITATS + q];
+                    sp.total_cmp(&sq)
+                })
+                .unwrap_or(0);
+            *hab = Habitat::from_index(h);
+            // Colony coverage by 4×4 supersampling.
+            for c in cols {
+                if (c.x - x).abs() > c.r + res || (c.y - y).abs() > c.r + res {
+                    continue;
+                }
+                let mut inside = 0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let px = x + (sx as f64 - 1.5) / 4.0 * res;
+                        let py = y + (sy as f64 - 1.5) / 4.0 * res;
+                        if (px - c.x).powi(2) + (py - c.y).powi(2) <= c.r * c.r {
+                            inside += 1;
+                        }
+                    }
+                }
+                cov[c.species] = (cov[c.species] + inside as f32 / 16.0).min(1.0);
+            }
+            let total: f32 = cov.iter().sum::<f32>().min(1.0);
+            let scale = if total > 0.0 {
+                total / cov.iter().sum::<f32>()
+            } else {
+                0.0
+            };
+            // Style: a normalised RBF mixture of the style basis.
+            let weights: Vec<f64> = style_centres
+                .iter()
+                .map(|&(cx, cy)| (-((x - cx).powi(2) + (y - cy).powi(2)) / ls2).exp())
+                .collect();
+            let wn = weights.iter().map(|w| w * w).sum::<f64>().sqrt().max(1e-12);
+            for (k, v) in e.iter_mut().enumerate() {
+                let mut s = 0.0f64;
+                for (j, w) in weights.iter().enumerate() {
+                    s += w * app.style[j][k] as f64;
+                }
+                let mut val = MEAN_W * app.mean[k]
+                    + STYLE_W * (s / wn) as f32
+                    + (1.0 - total) * HABITAT_W * app.habitat[h][k];
+                for (sp, c) in cov.iter().enumerate() {
+                    val += c * scale * SPECIES_W * app.species[sp][k];
+                }
+                *v = val;
+            }
+            let mut trng = stream(spec.seed, 4, i as u64);
+            add_noise(e, TEXTURE_W, &mut trng);
+        });
+    Raster {
+        origin,
+        res,
+        side,
+        habitat,
+        cover,
+        base,
+    }
+}
+
+/// Generates one synthetic site.
+pub fn generate(spec: &SyntheticSpec) -> Result<Site> {
+    if spec.grid < 2 || spec.patch_side < 1 || spec.dim < 1 || spec.footprint_cells < 1 {
+        return Err(Error::config(
+            "synthetic site",
+            format!("{spec:?}"),
+            "grid ≥ 2, patch_side ≥ 1, dim ≥ 1, footprint ≥ 1",
+        ));
+    }
+    if !(spec.site_m.is_finite() && spec.site_m > 0.0) {
+        return Err(Error::config("site_m", spec.site_m, "must be > 0"));
+    }
+    let mut rng = stream(spec.seed, 0, spec.kind as u64);
+    let lay = layout(spec.kind, &mut rng, spec.site_m);
+    let cols = colonies(&lay, spec, &mut rng);
+    let app = appearance(spec.dim, lay.style_centres);
+    let ras = raster(spec, &lay, &cols, &app);
+
+    let grid = Grid {
+        rows: spec.grid,
+        cols: spec.grid,
+        cell_m: spec.site_m / spec.grid as f64,
+    };
+    let footprint = grid.cell_m * spec.footprint_cells as f64;
+    let images: Vec<ImageMeta> = (0..grid.cells())
+        .map(|i| ImageMeta {
+            centre: grid.centre(grid.cell(i)),
+            footprint: (footprint, footprint),
+        })
+        .collect();
+    let ps = spec.patch_side;
+    let p = ps * ps;
+    let dim = spec.dim;
+    let patch_m = footprint / ps as f64;
+    let raster_of = |im: &ImageMeta, patch: usize| {
+        let (pr, pc) = (patch / ps, patch % ps);
+        let x = im.centre.0 - footprint / 2.0 + (pc as f64 + 0.5) * patch_m;
+        let y = im.centre.1 - footprint / 2.0 + (pr as f64 + 0.5) * patch_m;
+        ras.index(x, y)
+    };
+    let mut data = vec![0.0f32; images.len() * p * dim];
+    data.par_chunks_mut(p * dim)
+        .enumerate()
+        .for_each(|(i, img)| {
+            let mut vrng = stream(spec.seed, 5, i as u64);
+            for (patch, out) in img.chunks_exact_mut(dim).enumerate() {
+                let r = raster_of(&images[i], patch);
+                out.copy_from_slice(&ras.base[r * dim..(r + 1) * dim]);
+                add_noise(out, VIEW_W, &mut vrng);
+            }
+        });
+    let mut patch_cover = Vec::with_capacity(images.len() * p * 3);
+    let mut hard_substrate = Vec::with_capacity(images.len() * p);
+    for im in &images {
+        for patch in 0..p {
+            let r = raster_of(im, patch);
+            let cov = &ras.cover[r * 3..r * 3 + 3];
+            patch_cover.extend(cov.iter().map(|c| (c * 255.0).round() as u8));
+            hard_substrate.push(ras.habitat[r].is_hard() || cov.iter().sum::<f32>() >= 0.5);
+        }
+    }
+    // Ground truth: the colony area over each cell, from the raster, in camera pixels.
+    let mut gt_area = vec![0.0f64; grid.cells() * 3];
+    let px_per_cell = (ras.res * PX_PER_M).powi(2);
+    for i in 0..ras.side * ras.side {
+        let (x, y) = ras.centre(i);
+        if !(0.0..spec.site_m).contains(&x) || !(0.0..spec.site_m).contains(&y) {
+            continue;
+        }
+        let cell = grid.index(super::Cell {
+            row: ((y / grid.cell_m) as usize).min(grid.rows - 1),
+            col: ((x / grid.cell_m) as usize).min(grid.cols - 1),
+        });
+        for s in 0..3 {
+            gt_area[cell * 3 + s] += ras.cover[i * 3 + s] as f64 * px_per_cell;
+        }
+    }
+    let name = spec.kind.name().to_string();
+    let store = PatchStore::new(&format!("site {name}"), data, images.len(), p, dim)?;
+    let site = Site {
+        candidate: candidate_images(&grid, &images),
+        name,
+        grid,
+        images,
+        store,
+        species: SPECIES.iter().map(|s| s.to_string()).collect(),
+        gt_area,
+        patch_cover,
+        hard_substrate,
+    };
+    site.validate()?;
+    Ok(site)
+}
