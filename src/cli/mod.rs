@@ -1,1 +1,28 @@
-//! placeholder
+//! The command line: clap subcommands parsed and validated into typed configs before any
+//! work starts. Each subcommand lives in its own module and returns `anyhow::Result`.
+
+pub mod demo;
+
+use clap::{Parser, Subcommand};
+
+/// reefscout: one-shot coral search with environment context.
+#[derive(Debug, Parser)]
+#[command(name = "reefscout", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run both synthetic sites, all three species and every policy; write curves.csv,
+    /// summary.json and one reward plot per site and species.
+    Demo(demo::DemoArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Demo(args) => demo::run(&args),
+    }
+}

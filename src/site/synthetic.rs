@@ -105,13 +105,23 @@ impl SyntheticSpec {
     }
 }
 
-/// Norm² shares of the embedding's parts (they sum to about 0.61 for habitat patches).
-const MEAN_W: f32 = 0.1; // a, shared by every patch
-const HABITAT_W: f32 = 0.316; // b, habitat identity
-const SPECIES_W: f32 = 0.67; // b_s, a colony's identity
-const STYLE_W: f32 = 0.447; // g, the local look
-const TEXTURE_W: f32 = 0.447; // t, per raster cell
-const VIEW_W: f32 = 0.316; // v, per image patch
+// Weights of the embedding's parts; their squares are norm² shares (about 0.5 in all).
+/// Shared by every patch (cosine floor of unrelated patches, about 0.02).
+const MEAN_W: f32 = 0.05;
+/// A habitat's identity over the whole site.
+const HABITAT_W: f32 = 0.1;
+/// A habitat's local variant, which drifts over the style length scale.
+const LOCAL_W: f32 = 0.5;
+/// A colony's identity.
+const SPECIES_W: f32 = 0.6;
+/// The local look shared by every habitat (light, depth, algal film).
+const STYLE_W: f32 = 0.25;
+/// How much of the local style a colony keeps.
+const COLONY_STYLE: f32 = 0.5;
+/// Per raster cell texture, isotropic.
+const TEXTURE_W: f32 = 0.2;
+/// Per image patch view noise, isotropic.
+const VIEW_W: f32 = 0.15;
 /// Seed of the appearance model, shared by both sites so a habitat looks alike in both.
 const APPEARANCE_SEED: u64 = 0xDEE9_5EA5;
 /// Pixels per metre of the camera (518 px over a 2 m footprint).
@@ -203,7 +213,7 @@ fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
                     f(&[(2.0, 19.0, 2.0, 0.9), (8.0, 14.0, 1.8, 0.8)]),
                 ],
                 style_scale_m: 2.5 * s,
-                style_centres: 40,
+                style_centres: 24,
             }
         }
         SiteKind::Uniform => {
@@ -230,8 +240,8 @@ fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
                     bumps(9, (1.2, 2.0)),
                     bumps(7, (1.0, 1.5)),
                 ],
-                style_scale_m: 7.0 * s,
-                style_centres: 12,
+                style_scale_m: 3.5 * s,
+                style_centres: 18,
             }
         }
     }
@@ -278,19 +288,43 @@ fn random_unit(dim: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
 }
 
 /// The appearance model: a mean direction, habitat and species prototypes (with designed
-/// similarities between look-alikes), and the style basis.
+/// similarities between look-alikes), and per style centre a shared style direction and
+/// one local variant per habitat. The underlying directions are orthonormal where `dim`
+/// allows, so unrelated parts do not correlate by chance.
 struct Appearance {
     mean: Vec<f32>,
     habitat: Vec<Vec<f32>>,
     species: Vec<Vec<f32>>,
     style: Vec<Vec<f32>>,
+    /// `[habitat][centre]`.
+    variant: Vec<Vec<Vec<f32>>>,
+}
+
+/// Orthonormalises `vs` in order by modified Gram–Schmidt, as far as `dim` allows; the
+/// rest stay random unit vectors.
+fn orthonormalise(vs: &mut [Vec<f32>]) {
+    let dim = vs.first().map_or(0, |v| v.len());
+    for i in 0..vs.len().min(dim) {
+        let (done, rest) = vs.split_at_mut(i);
+        let v = &mut rest[0];
+        for u in done.iter() {
+            let dot: f64 = v.iter().zip(u).map(|(a, b)| *a as f64 * *b as f64).sum();
+            v.iter_mut()
+                .zip(u)
+                .for_each(|(a, b)| *a -= (dot * *b as f64) as f32);
+        }
+        let inv = crate::store::inverse_norm(v);
+        v.iter_mut().for_each(|x| *x *= inv);
+    }
 }
 
 fn appearance(dim: usize, style_centres: usize) -> Appearance {
     let mut rng = stream(APPEARANCE_SEED, 1, dim as u64);
-    let base: Vec<Vec<f32>> = (0..HABITATS + 3)
-        .map(|_| random_unit(dim, &mut rng))
-        .collect();
+    let fixed = 1 + HABITATS + 3;
+    let total = fixed + style_centres * (1 + HABITATS);
+    let mut pool: Vec<Vec<f32>> = (0..total).map(|_| random_unit(dim, &mut rng)).collect();
+    orthonormalise(&mut pool);
+    let base = &pool[1..fixed];
     let mix = |parts: &[(usize, f32)]| {
         let mut v = vec![0.0f32; dim];
         for &(i, w) in parts {
@@ -310,18 +344,23 @@ fn appearance(dim: usize, style_centres: usize) -> Appearance {
     ];
     let g = HABITATS;
     let species = vec![
-        mix(&[(g, 0.9), (g + 2, 0.4)]),
-        mix(&[(g + 1, 0.95), (4, 0.3)]),
-        mix(&[(g + 2, 0.9), (g, 0.4)]),
+        mix(&[(g, 0.95), (g + 2, 0.12)]),
+        mix(&[(g + 1, 0.95), (4, 0.2)]),
+        mix(&[(g + 2, 0.95), (g, 0.12)]),
     ];
-    let style = (0..style_centres)
-        .map(|_| random_unit(dim, &mut rng))
+    let style = pool[fixed..fixed + style_centres].to_vec();
+    let variant = (0..HABITATS)
+        .map(|h| {
+            let start = fixed + style_centres * (1 + h);
+            pool[start..start + style_centres].to_vec()
+        })
         .collect();
     Appearance {
-        mean: random_unit(dim, &mut rng),
+        mean: pool[0].clone(),
         habitat,
         species,
         style,
+        variant,
     }
 }
 
@@ -483,24 +522,36 @@ fn raster(spec: &SyntheticSpec, layout: &Layout, cols: &[Colony], app: &Appearan
             } else {
                 0.0
             };
-            // Style: a normalised RBF mixture of the style basis.
-            let weights: Vec<f64> = style_centres
+            // The local look: a normalised RBF mixture of the habitat's local directions.
+            let weights: Vec<f32> = style_centres
                 .iter()
-                .map(|&(cx, cy)| (-((x - cx).powi(2) + (y - cy).powi(2)) / ls2).exp())
+                .map(|&(cx, cy)| (-((x - cx).powi(2) + (y - cy).powi(2)) / ls2).exp() as f32)
                 .collect();
-            let wn = weights.iter().map(|w| w * w).sum::<f64>().sqrt().max(1e-12);
+            let wn = weights.iter().map(|w| w * w).sum::<f32>().sqrt().max(1e-12);
+            let soft = 1.0 - total;
             for (k, v) in e.iter_mut().enumerate() {
-                let mut s = 0.0f64;
-                for (j, w) in weights.iter().enumerate() {
-                    s += w * app.style[j][k] as f64;
+                *v = MEAN_W * app.mean[k] + soft * HABITAT_W * app.habitat[h][k];
+            }
+            // A colony hides the habitat's variant and keeps part of the shared style.
+            let style_keep = soft + total * COLONY_STYLE;
+            for (j, &w) in weights.iter().enumerate() {
+                let w = w / wn;
+                if w < 1e-4 {
+                    continue;
                 }
-                let mut val = MEAN_W * app.mean[k]
-                    + STYLE_W * (s / wn) as f32
-                    + (1.0 - total) * HABITAT_W * app.habitat[h][k];
-                for (sp, c) in cov.iter().enumerate() {
-                    val += c * scale * SPECIES_W * app.species[sp][k];
+                let (sd, vd) = (&app.style[j], &app.variant[h][j]);
+                let (ws, wv) = (style_keep * w * STYLE_W, soft * w * LOCAL_W);
+                for ((v, a), b) in e.iter_mut().zip(sd).zip(vd) {
+                    *v += ws * a + wv * b;
                 }
-                *v = val;
+            }
+            for (sp, c) in cov.iter().enumerate() {
+                let w = c * scale * SPECIES_W;
+                if w > 0.0 {
+                    e.iter_mut()
+                        .zip(&app.species[sp])
+                        .for_each(|(v, d)| *v += w * d);
+                }
             }
             let mut trng = stream(spec.seed, 4, i as u64);
             add_noise(e, TEXTURE_W, &mut trng);

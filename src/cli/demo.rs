@@ -1,0 +1,239 @@
+//! `reefscout demo`: the embedded default end to end. Generates both synthetic sites, runs
+//! every species and policy, prints the reward table, and writes `curves.csv`,
+//! `summary.json` and one PNG per site and species into `--out`.
+
+use crate::report::{self, write_atomic};
+use crate::score::ScoreEngine;
+use crate::sim::curves::RewardCurve;
+use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
+use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use crate::survey::policy::StuckRule;
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Default greedy trials of the demo (the paper uses 100: pass `--trials 100`).
+pub const DEMO_TRIALS: usize = 20;
+/// Default embedding dimension of the demo (ViT-S/14).
+pub const DEMO_DIM: usize = 384;
+/// Times at which the table reports the percent sampled.
+pub const TABLE_TIMES: [usize; 4] = [25, 40, 50, 100];
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct DemoArgs {
+    /// Directory for curves.csv, summary.json and the PNGs (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Master seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Greedy trials per configuration (the paper: 100).
+    #[arg(long, default_value_t = DEMO_TRIALS)]
+    pub trials: usize,
+    /// Embedding dimension of the synthetic patches (384 ViT-S, 768 ViT-B).
+    #[arg(long, default_value_t = DEMO_DIM)]
+    pub dim: usize,
+    /// Sites to run (default: both).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = SiteKind::ALL)]
+    pub sites: Vec<SiteKind>,
+    /// What a greedy trial boxed in by visited cells does.
+    #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
+    pub stuck: StuckRule,
+}
+
+/// The demo as a validated, typed configuration.
+#[derive(Debug, Clone)]
+pub struct DemoConfig {
+    pub out: PathBuf,
+    pub sites: Vec<SyntheticSpec>,
+    pub sim: SimConfig,
+}
+
+impl DemoArgs {
+    pub fn to_config(&self) -> crate::Result<DemoConfig> {
+        if self.dim == 0 {
+            return Err(crate::Error::config("--dim", 0, "must be ≥ 1"));
+        }
+        if self.sites.is_empty() {
+            return Err(crate::Error::config(
+                "--sites",
+                "",
+                "name at least one site",
+            ));
+        }
+        let mut sim = SimConfig::new(self.dim);
+        sim.seed = self.seed;
+        sim.trials = self.trials;
+        sim.stuck = self.stuck;
+        sim.validate()?;
+        let sites = self
+            .sites
+            .iter()
+            .map(|&kind| SyntheticSpec {
+                seed: self.seed,
+                dim: self.dim,
+                ..SyntheticSpec::new(kind)
+            })
+            .collect();
+        Ok(DemoConfig {
+            out: self.out.clone(),
+            sites,
+            sim,
+        })
+    }
+}
+
+/// What one demo run produced.
+#[derive(Debug, Clone)]
+pub struct DemoOutput {
+    pub runs: Vec<SpeciesRun>,
+    pub wall_s: f64,
+    pub engine: String,
+}
+
+impl DemoOutput {
+    pub fn curves(&self) -> Vec<RewardCurve> {
+        self.runs.iter().flat_map(|r| r.curves.clone()).collect()
+    }
+}
+
+/// Runs every site and species of the demo on `engine`.
+pub fn run_demo(
+    cfg: &DemoConfig,
+    engine: &dyn ScoreEngine,
+    show_progress: bool,
+) -> crate::Result<DemoOutput> {
+    let start = Instant::now();
+    let steps: u64 = cfg.sites.iter().map(|s| (s.grid * s.grid * 3) as u64).sum();
+    let bar = if show_progress {
+        ProgressBar::new(steps)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{msg:24} [{bar:40}] {percent:>3}% {elapsed_precise} eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    let mut runs = Vec::new();
+    for spec in &cfg.sites {
+        bar.set_message(format!("{}: generating", spec.kind.name()));
+        let site = generate(spec)?;
+        let hard = hard_substrate_blocks(&site, &cfg.sim)?;
+        for species in 0..site.species.len() {
+            bar.set_message(format!("{}: {}", site.name, site.species[species]));
+            runs.push(run_species(
+                &site,
+                species,
+                &hard,
+                engine,
+                &cfg.sim,
+                &|n| bar.inc(n),
+            )?);
+        }
+    }
+    bar.finish_and_clear();
+    Ok(DemoOutput {
+        runs,
+        wall_s: start.elapsed().as_secs_f64(),
+        engine: engine.describe(),
+    })
+}
+
+/// The value of a curve at an integer time percent.
+fn at(curve: &RewardCurve, time: usize) -> f64 {
+    curve.mean_pct[time.min(curve.mean_pct.len() - 1)]
+}
+
+/// `summary.json`: the configuration, each experiment's clicks and counters, and each
+/// curve's mean and std at the table's times.
+pub fn summary_json(cfg: &DemoConfig, out: &DemoOutput) -> serde_json::Value {
+    let sim = &cfg.sim;
+    let runs: Vec<serde_json::Value> = out
+        .runs
+        .iter()
+        .map(|run| {
+            let curves: Vec<serde_json::Value> = run
+                .curves
+                .iter()
+                .map(|c| {
+                    let times: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
+                        .iter()
+                        .map(|&t| {
+                            (
+                                format!("t{t}"),
+                                serde_json::json!({"mean_pct": at(c, t), "std_pct": c.std_pct[t]}),
+                            )
+                        })
+                        .collect();
+                    serde_json::json!({
+                        "policy": c.policy, "context": c.context, "trials": c.trials, "at": times
+                    })
+                })
+                .collect();
+            serde_json::json!({
+                "site": run.site, "species": run.species, "clicks": run.clicks,
+                "stats": run.stats, "curves": curves
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "reefscout": env!("CARGO_PKG_VERSION"),
+        "engine": out.engine,
+        "wall_s": out.wall_s,
+        "seed": sim.seed,
+        "trials": sim.trials,
+        "dim": cfg.sites.first().map(|s| s.dim),
+        "sites": cfg.sites.iter().map(|s| s.kind.name()).collect::<Vec<_>>(),
+        "grid": cfg.sites.first().map(|s| s.grid),
+        "patches_per_image": cfg.sites.first().map(|s| s.patch_side * s.patch_side),
+        "sigma": sim.params.sigma,
+        "epsilon": sim.params.epsilon,
+        "context": {"k": sim.context.k, "capacity": sim.context.capacity, "tau": sim.context.tau},
+        "clicks": {"clicks": sim.clicks.clicks, "min_cover": sim.clicks.min_cover, "richest": sim.clicks.richest},
+        "weights": sim.weights,
+        "stuck": sim.stuck,
+        "runs": runs,
+    })
+}
+
+/// Writes every output file atomically; `summary.json` goes last, so its presence marks a
+/// complete run.
+pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io("create directory", dir, e))?;
+    let curves = out.curves();
+    write_atomic(
+        &dir.join("curves.csv"),
+        report::csv::curves_csv(&curves).as_bytes(),
+    )?;
+    for run in &out.runs {
+        let title = format!("{} site: {}", run.site, run.species);
+        let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
+        report::plot::write_reward_plot(&path, &run.curves, &title)?;
+    }
+    let json = serde_json::to_string_pretty(&summary_json(cfg, out)).expect("JSON of plain values");
+    write_atomic(&dir.join("summary.json"), json.as_bytes())
+}
+
+pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
+    let cfg = args.to_config()?;
+    let engine = crate::score::cpu::CpuEngine::default();
+    let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let out = run_demo(&cfg, &engine, show)?;
+    write_outputs(&cfg, &out, &cfg.out).with_context(|| "writing the demo's outputs")?;
+    println!(
+        "{}",
+        report::table::reward_table(&out.curves(), &TABLE_TIMES)
+    );
+    println!(
+        "engine: {}; trials: {}; wall time: {:.1} s; outputs in {}",
+        out.engine,
+        cfg.sim.trials,
+        out.wall_s,
+        cfg.out.display()
+    );
+    Ok(())
+}
