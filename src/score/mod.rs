@@ -7,8 +7,11 @@
 //! or of a class tie is re-decided here in f64 ([`decide_exact`]), so float summation order
 //! never changes a decision.
 
+pub mod backend;
 pub mod cpu;
+pub mod gpu;
 pub mod reference;
+pub mod shaders;
 
 use crate::store::{grid_side, PatchStore};
 use crate::{Error, Result};
