@@ -1,1 +1,4 @@
 //! placeholder
+
+pub mod bench;
+pub mod score;

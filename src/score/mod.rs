@@ -12,6 +12,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod reference;
 pub mod shaders;
+pub mod tensors;
 
 use crate::store::{grid_side, PatchStore};
 use crate::{Error, Result};

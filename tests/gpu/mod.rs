@@ -507,3 +507,232 @@ fn bad_jobs_are_errors_not_panics() {
     assert!(e.score(&st, &bad_classes, &params).is_err());
     assert!(e.score(&st, &[], &params).unwrap().is_empty());
 }
+
+// ---- `reefscout score` through safetensors ----
+
+use reefscout::cli::score::{run as score_run, ScoreArgs};
+use reefscout::score::backend::BackendChoice;
+use safetensors::{Dtype, SafeTensors};
+use std::path::{Path, PathBuf};
+
+fn write_tensors(path: &Path, tensors: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>) {
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| {
+            (
+                n.to_string(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    bytemuck::cast_slice(v).to_vec()
+}
+
+fn f16_bytes(v: &[f32]) -> Vec<u8> {
+    let h: Vec<half::f16> = v.iter().map(|&x| half::f16::from_f32(x)).collect();
+    bytemuck::cast_slice(&h).to_vec()
+}
+
+fn args(dir: &Path, backend: BackendChoice) -> ScoreArgs {
+    ScoreArgs {
+        patches: dir.join("patches.safetensors"),
+        exemplars: dir.join("exemplars.safetensors"),
+        classes: vec!["target".into(), "context".into()],
+        sigma: vec![0.3, 0.1],
+        split: 3,
+        backend,
+        out: dir.join("out.safetensors"),
+    }
+}
+
+struct Outputs {
+    class: Vec<u8>,
+    score: Vec<f32>,
+    counts: Vec<u32>,
+    blocks: Vec<u32>,
+    shapes: Vec<Vec<usize>>,
+}
+
+fn read_out(path: &PathBuf) -> Outputs {
+    let bytes = std::fs::read(path).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let t = |n: &str| st.tensor(n).unwrap();
+    let shapes = ["class", "score", "counts", "block_counts"]
+        .map(|n| t(n).shape().to_vec())
+        .to_vec();
+    assert_eq!(t("class").dtype(), Dtype::U8);
+    assert_eq!(t("score").dtype(), Dtype::F32);
+    assert_eq!(t("counts").dtype(), Dtype::U32);
+    assert_eq!(t("block_counts").dtype(), Dtype::U32);
+    Outputs {
+        class: t("class").data().to_vec(),
+        score: bytemuck::pod_collect_to_vec(t("score").data()),
+        counts: bytemuck::pod_collect_to_vec(t("counts").data()),
+        blocks: bytemuck::pod_collect_to_vec(t("block_counts").data()),
+        shapes,
+    }
+}
+
+/// Writes a 3-image 7×7 store (d = 64) and two exemplar tensors; f16 rounds both
+/// through half precision. Returns the values as the engine will see them.
+fn write_inputs(dir: &Path, f16: bool, seed: u64) -> (PatchStore, ExemplarSet, ExemplarSet) {
+    let mut r = rng(seed);
+    let st = store(&mut r, 3, 7, 64);
+    let t = exemplars(&mut r, &st, 5, 0.6);
+    let c = exemplars(&mut r, &st, 30, 1.5);
+    let round = |v: &[f32]| -> Vec<f32> {
+        if f16 {
+            v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect()
+        } else {
+            v.to_vec()
+        }
+    };
+    type Encode = fn(&[f32]) -> Vec<u8>;
+    let (dt, bytes): (Dtype, Encode) = if f16 {
+        (Dtype::F16, f16_bytes)
+    } else {
+        (Dtype::F32, f32_bytes)
+    };
+    write_tensors(
+        &dir.join("patches.safetensors"),
+        vec![("patches", dt, vec![3, 49, 64], bytes(st.data()))],
+    );
+    write_tensors(
+        &dir.join("exemplars.safetensors"),
+        vec![
+            ("target", dt, vec![5, 64], bytes(t.raw())),
+            ("context", dt, vec![30, 64], bytes(c.raw())),
+            ("unused", Dtype::F32, vec![1, 64], f32_bytes(&[0.0; 64])),
+        ],
+    );
+    let st = PatchStore::new("seen", round(st.data()), 3, 49, 64).unwrap();
+    let t = ExemplarSet::new("t", round(t.raw()), 64).unwrap();
+    let c = ExemplarSet::new("c", round(c.raw()), 64).unwrap();
+    (st, t, c)
+}
+
+fn check_round_trip(f16: bool) {
+    let dir = crate::common::tempdir();
+    let (st, t, c) = write_inputs(dir.path(), f16, 21 + f16 as u64);
+    let jobs: Vec<Job> = (0..3)
+        .map(|i| Job {
+            image: i,
+            classes: vec![&t, &c],
+        })
+        .collect();
+    let want = reference::score(&st, &jobs, &ScoreParams::paper(64)).unwrap();
+    assert_mixed(&want, 2, "score round trip");
+    for backend in [BackendChoice::Gpu, BackendChoice::Cpu] {
+        let a = args(dir.path(), backend);
+        score_run(&a).unwrap_or_else(|e| panic!("score --backend {backend:?}: {e}"));
+        assert!(
+            !dir.path().join("out.safetensors.tmp").exists(),
+            "temporary file left behind"
+        );
+        let out = read_out(&a.out);
+        assert_eq!(
+            out.shapes,
+            vec![vec![3, 49], vec![3, 49], vec![3, 2], vec![3, 3, 3, 2]]
+        );
+        let got: Vec<ImageScore> = (0..3)
+            .map(|i| ImageScore {
+                class: out.class[i * 49..(i + 1) * 49].to_vec(),
+                score: out.score[i * 49..(i + 1) * 49].to_vec(),
+                counts: out.counts[i * 2..(i + 1) * 2].to_vec(),
+                block_counts: out.blocks[i * 18..(i + 1) * 18].to_vec(),
+                redecided: 0,
+            })
+            .collect();
+        assert_same(&got, &want, &format!("score f16={f16} {backend:?}"));
+    }
+}
+
+#[test]
+fn score_round_trips_f32_through_safetensors() {
+    check_round_trip(false);
+}
+
+#[test]
+fn score_round_trips_f16_through_safetensors() {
+    check_round_trip(true);
+}
+
+fn score_error(dir: &Path, edit: impl FnOnce(&mut ScoreArgs)) -> String {
+    let mut a = args(dir, BackendChoice::Cpu);
+    edit(&mut a);
+    let err = score_run(&a)
+        .expect_err("bad input must be refused")
+        .to_string();
+    eprintln!("{err}");
+    assert!(!err.contains('\n'), "one line: {err}");
+    assert!(!a.out.exists(), "no output on bad input");
+    err
+}
+
+#[test]
+fn score_refuses_bad_input_in_one_line() {
+    let dir = crate::common::tempdir();
+    let d = dir.path();
+    write_inputs(d, false, 30);
+    let err = score_error(d, |a| a.classes = vec!["target".into(), "reef".into()]);
+    assert!(
+        err.contains("missing tensor `reef`") && err.contains("context"),
+        "{err}"
+    );
+
+    write_tensors(
+        &d.join("bad_d.safetensors"),
+        vec![
+            ("target", Dtype::F32, vec![2, 32], f32_bytes(&[0.1; 64])),
+            ("context", Dtype::F32, vec![1, 64], f32_bytes(&[0.1; 64])),
+        ],
+    );
+    let err = score_error(d, |a| a.exemplars = d.join("bad_d.safetensors"));
+    assert!(
+        err.contains("`target` [2, 32]") && err.contains("d = 64"),
+        "{err}"
+    );
+
+    let mut v = vec![0.5f32; 2 * 9 * 64];
+    v[3 * 64 + 5] = f32::NAN;
+    write_tensors(
+        &d.join("nan.safetensors"),
+        vec![("patches", Dtype::F32, vec![2, 9, 64], f32_bytes(&v))],
+    );
+    let err = score_error(d, |a| a.patches = d.join("nan.safetensors"));
+    assert!(
+        err.contains("`patches` [2, 9, 64]") && err.contains("NaN") && err.contains("patch 3"),
+        "{err}"
+    );
+
+    write_tensors(
+        &d.join("p10.safetensors"),
+        vec![(
+            "patches",
+            Dtype::F32,
+            vec![1, 10, 64],
+            f32_bytes(&[0.5; 640]),
+        )],
+    );
+    let err = score_error(d, |a| a.patches = d.join("p10.safetensors"));
+    assert!(
+        err.contains("`patches` [1, 10, 64]") && err.contains("not a square"),
+        "{err}"
+    );
+
+    write_tensors(
+        &d.join("no_patches.safetensors"),
+        vec![("x", Dtype::F32, vec![1, 4, 64], f32_bytes(&[0.5; 256]))],
+    );
+    let err = score_error(d, |a| a.patches = d.join("no_patches.safetensors"));
+    assert!(err.contains("missing tensor `patches`"), "{err}");
+
+    let err = score_error(d, |a| a.sigma = vec![0.3]);
+    assert!(err.contains("sigma"), "{err}");
+    let err = score_error(d, |a| a.split = 8);
+    assert!(err.contains("split"), "{err}");
+}
