@@ -468,10 +468,13 @@ impl GpuEngine {
         blocks: usize,
     ) -> Result<Vec<std::ops::Range<usize>>> {
         let lim = self.chunk_limit;
-        let max_jobs = self.device.limits().max_compute_workgroups_per_dimension as usize;
+        let limits = self.device.limits();
+        let max_jobs = limits.max_compute_workgroups_per_dimension as usize;
+        // One readback buffer holds a batch's scores, codes and counts.
+        let max_readback = limits.max_buffer_size;
         let out_bytes = (patches * 4) as u64;
         let count_bytes = (classes * (1 + blocks) * 4) as u64;
-        if out_bytes > lim || count_bytes > lim {
+        if out_bytes > lim || count_bytes > lim || 2 * out_bytes + count_bytes > max_readback {
             return Err(Error::Gpu(format!(
                 "one image's {patches} results or counts exceed the {lim} bytes per binding"
             )));
@@ -490,6 +493,7 @@ impl GpuEngine {
             let fits = ex + bytes <= lim
                 && (n as u64 + 1) * out_bytes <= lim
                 && (n as u64 + 1) * count_bytes <= lim
+                && (n as u64 + 1) * (2 * out_bytes + count_bytes) <= max_readback
                 && n < max_jobs;
             if !fits {
                 out.push(start..j);

@@ -736,3 +736,68 @@ fn score_refuses_bad_input_in_one_line() {
     let err = score_error(d, |a| a.split = 8);
     assert!(err.contains("split"), "{err}");
 }
+
+// ---- backend choice and the bench command ----
+
+use reefscout::score::backend::make_engine;
+use reefscout::score::BackendKind;
+
+#[test]
+fn backend_choice_gives_the_engine_it_names() {
+    let (cpu, notice) = make_engine(BackendChoice::Cpu).unwrap();
+    assert_eq!((cpu.kind(), notice), (BackendKind::Cpu, None));
+    // --backend gpu takes any adapter, lavapipe included.
+    let (gpu, notice) = make_engine(BackendChoice::Gpu).unwrap();
+    assert_eq!((gpu.kind(), notice), (BackendKind::Gpu, None));
+    // auto: a hardware GPU silently, or the CPU engine with one notice saying why.
+    let (auto, notice) = make_engine(BackendChoice::Auto).unwrap();
+    match auto.kind() {
+        BackendKind::Gpu => {
+            assert!(notice.is_none());
+            assert!(!auto.describe().contains("(Cpu,"), "{}", auto.describe());
+        }
+        BackendKind::Cpu => {
+            let n = notice.expect("a fallback says why");
+            assert!(
+                n.starts_with("notice: ") && n.contains("--backend gpu"),
+                "{n}"
+            );
+            assert!(!n.contains('\n'), "{n}");
+        }
+    }
+}
+
+#[test]
+fn bench_writes_json_records_for_both_backends() {
+    use reefscout::cli::bench::{run, BenchArgs, BenchRecord};
+    let dir = crate::common::tempdir();
+    let json = dir.path().join("bench.json");
+    let a = BenchArgs {
+        backends: vec![BackendChoice::Cpu, BackendChoice::Gpu],
+        shapes: vec!["vits-m25".into()],
+        reps: 1,
+        baseline: None,
+        json: Some(json.clone()),
+    };
+    run(&a).unwrap();
+    let recs: Vec<BenchRecord> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let backends: Vec<&str> = recs.iter().map(|r| r.backend.as_str()).collect();
+    assert_eq!(backends, ["cpu", "gpu"]);
+    for r in &recs {
+        assert_eq!((r.images, r.patches, r.d, r.exemplars), (4, 5476, 384, 25));
+        let want = 2.0 * 5476.0 * 25.0 * 384.0 / r.seconds / 1e9;
+        assert!(
+            (r.gflops - want).abs() <= 1e-9 * want && r.gflops > 0.0,
+            "{r:?}"
+        );
+        assert!((r.patches_per_s - 5476.0 / r.seconds).abs() < 1e-6 * r.patches_per_s);
+    }
+    assert!(recs[1].adapter.starts_with("gpu: "), "{}", recs[1].adapter);
+    let bad = BenchArgs {
+        shapes: vec!["nope".into()],
+        json: None,
+        ..a
+    };
+    assert!(run(&bad).unwrap_err().to_string().contains("vits-m25"));
+}
