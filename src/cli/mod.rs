@@ -1,7 +1,9 @@
 //! The command line: clap subcommands parsed and validated into typed configs before any
 //! work starts. Each subcommand lives in its own module and returns `anyhow::Result`.
 
+pub mod bench;
 pub mod demo;
+pub mod score;
 
 use clap::{Parser, Subcommand};
 
@@ -18,11 +20,17 @@ pub enum Command {
     /// Run both synthetic sites, all three species and every policy; write curves.csv,
     /// summary.json and one reward plot per site and species.
     Demo(demo::DemoArgs),
+    /// Score patch embeddings against class exemplars (safetensors in, safetensors out).
+    Score(score::ScoreArgs),
+    /// Time the fused scoring on each backend at named shapes.
+    Bench(bench::BenchArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Score(args) => score::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }

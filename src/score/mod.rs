@@ -7,8 +7,12 @@
 //! or of a class tie is re-decided here in f64 ([`decide_exact`]), so float summation order
 //! never changes a decision.
 
+pub mod backend;
 pub mod cpu;
+pub mod gpu;
 pub mod reference;
+pub mod shaders;
+pub mod tensors;
 
 use crate::store::{grid_side, PatchStore};
 use crate::{Error, Result};
