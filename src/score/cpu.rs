@@ -7,8 +7,8 @@
 //! norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which normalises once per patch.
 
 use super::{
-    block_of_patch, count_classes, decide, redecide, validate_jobs, BackendKind, ExemplarSet,
-    ImageScore, Job, ScoreEngine, ScoreParams,
+    block_of_patch, count_classes, decide, redecide, validate_job_dims, validate_jobs, BackendKind,
+    ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
 use crate::Result;
@@ -83,9 +83,44 @@ pub fn gemm_nt(a: &[f32], b: &[f32], rows: usize, n: usize, k: usize, c: &mut [f
 }
 
 impl CpuEngine {
+    /// Runs the GEMM for rows `first..first+rows` of one image and calls `visit(r, maxima)`
+    /// with each row's per-class cosine-max (0 for an empty class).
+    #[allow(clippy::too_many_arguments)]
+    fn row_maxima(
+        &self,
+        store: &PatchStore,
+        image: usize,
+        packed: &Packed,
+        first: usize,
+        rows: usize,
+        mut visit: impl FnMut(usize, &[f32]),
+    ) {
+        let dim = store.dim();
+        let n = packed.unit.len() / dim;
+        let a = &store.image(image)[first * dim..(first + rows) * dim];
+        let inv = &store.inv_norms(image)[first..first + rows];
+        SCRATCH.with(|cell| {
+            let mut tile = cell.borrow_mut();
+            tile.clear();
+            tile.resize(rows * n, 0.0);
+            gemm_nt(a, &packed.unit, rows, n, dim, &mut tile);
+            let mut per_class = vec![0.0f32; packed.ranges.len()];
+            for r in 0..rows {
+                let dots = &tile[r * n..(r + 1) * n];
+                for (c, &(lo, hi)) in packed.ranges.iter().enumerate() {
+                    per_class[c] = if lo == hi {
+                        0.0
+                    } else {
+                        dots[lo..hi].iter().copied().fold(f32::MIN, f32::max) * inv[r]
+                    };
+                }
+                visit(r, &per_class);
+            }
+        })
+    }
+
     /// Scores rows `first..first+class.len()` of one image into `class`/`score`; returns
     /// how many were re-decided in f64.
-    #[allow(clippy::too_many_arguments)]
     fn score_rows(
         &self,
         store: &PatchStore,
@@ -96,30 +131,15 @@ impl CpuEngine {
         class: &mut [u8],
         score: &mut [f32],
     ) -> u32 {
-        let dim = store.dim();
-        let rows = class.len();
-        let n = packed.unit.len() / dim;
-        let image = store.image(job.image);
-        let a = &image[first * dim..(first + rows) * dim];
-        let inv = &store.inv_norms(job.image)[first..first + rows];
-        let classes = packed.ranges.len();
-        SCRATCH.with(|cell| {
-            let mut tile = cell.borrow_mut();
-            tile.clear();
-            tile.resize(rows * n, 0.0);
-            gemm_nt(a, &packed.unit, rows, n, dim, &mut tile);
-            let mut redecided = 0;
-            let mut per_class = vec![0.0f32; classes];
-            for r in 0..rows {
-                let dots = &tile[r * n..(r + 1) * n];
-                for (c, &(lo, hi)) in packed.ranges.iter().enumerate() {
-                    per_class[c] = if lo == hi {
-                        0.0
-                    } else {
-                        dots[lo..hi].iter().copied().fold(f32::MIN, f32::max) * inv[r]
-                    };
-                }
-                let d = decide(&per_class, &params.sigma, params.epsilon);
+        let mut redecided = 0;
+        self.row_maxima(
+            store,
+            job.image,
+            packed,
+            first,
+            class.len(),
+            |r, per_class| {
+                let d = decide(per_class, &params.sigma, params.epsilon);
                 if d.near {
                     let x = store.patch(job.image, first + r);
                     (class[r], score[r]) = redecide(x, &job.classes, &params.sigma);
@@ -128,9 +148,9 @@ impl CpuEngine {
                     class[r] = d.class;
                     score[r] = d.score;
                 }
-            }
-            redecided
-        })
+            },
+        );
+        redecided
     }
 }
 
@@ -180,6 +200,42 @@ impl ScoreEngine for CpuEngine {
                     block_counts,
                     redecided,
                 }
+            })
+            .collect())
+    }
+
+    fn class_maxima(&self, store: &PatchStore, jobs: &[Job<'_>]) -> Result<Vec<Vec<f32>>> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        validate_job_dims(store, jobs)?;
+        let p = store.patches();
+        let chunk = self.chunk_rows.max(1);
+        let dim = store.dim();
+        Ok(jobs
+            .par_iter()
+            .map(|job| {
+                let classes = job.classes.len();
+                let packed = pack(&job.classes, dim);
+                let mut by_patch = vec![0.0f32; p * classes];
+                by_patch
+                    .par_chunks_mut(chunk * classes.max(1))
+                    .enumerate()
+                    .for_each(|(i, out)| {
+                        let rows = out.len() / classes.max(1);
+                        self.row_maxima(store, job.image, &packed, i * chunk, rows, |r, m| {
+                            for (o, v) in out[r * classes..(r + 1) * classes].iter_mut().zip(m) {
+                                *o = v.max(0.0);
+                            }
+                        });
+                    });
+                let mut by_class = vec![0.0f32; p * classes];
+                for q in 0..p {
+                    for c in 0..classes {
+                        by_class[c * p + q] = by_patch[q * classes + c];
+                    }
+                }
+                by_class
             })
             .collect())
     }

@@ -200,11 +200,42 @@ pub trait ScoreEngine: Send + Sync {
         jobs: &[Job<'_>],
         params: &ScoreParams,
     ) -> Result<Vec<ImageScore>>;
+
+    /// Per job, each class's cosine-max (Eq. 5) of every patch, clipped at 0, class-major
+    /// `[classes, patches]`: the raw scores for callers that combine classes themselves.
+    /// Values are f32 and may differ between backends by rounding; decide near a boundary
+    /// in f64. The default scores each (job, class) as a one-class job with threshold 0, in
+    /// one call.
+    fn class_maxima(&self, store: &PatchStore, jobs: &[Job<'_>]) -> Result<Vec<Vec<f32>>> {
+        validate_job_dims(store, jobs)?;
+        let single: Vec<Job> = jobs
+            .iter()
+            .flat_map(|job| {
+                job.classes.iter().map(|&c| Job {
+                    image: job.image,
+                    classes: vec![c],
+                })
+            })
+            .collect();
+        let params = ScoreParams {
+            sigma: vec![0.0],
+            split: 1,
+            epsilon: ScoreParams::epsilon_for_dim(store.dim()),
+        };
+        let mut scored = self.score(store, &single, &params)?.into_iter();
+        Ok(jobs
+            .iter()
+            .map(|job| {
+                (0..job.classes.len())
+                    .flat_map(|_| scored.next().map(|s| s.score).unwrap_or_default())
+                    .collect()
+            })
+            .collect())
+    }
 }
 
-/// Checks jobs against the store and the parameters; returns the patch grid side.
-pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams) -> Result<usize> {
-    let mut side = grid_side("store", store.patches())?;
+/// Checks job images and exemplar dims against the store (no thresholds involved).
+pub fn validate_job_dims(store: &PatchStore, jobs: &[Job<'_>]) -> Result<()> {
     for (j, job) in jobs.iter().enumerate() {
         if job.image >= store.images() {
             return Err(Error::input(
@@ -212,7 +243,6 @@ pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams)
                 format!("image {} but the store has {}", job.image, store.images()),
             ));
         }
-        side = params.validate(store.patches(), job.classes.len())?;
         for (c, set) in job.classes.iter().enumerate() {
             if set.dim() != store.dim() {
                 return Err(Error::input(
@@ -225,6 +255,16 @@ pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams)
                 ));
             }
         }
+    }
+    Ok(())
+}
+
+/// Checks jobs against the store and the parameters; returns the patch grid side.
+pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams) -> Result<usize> {
+    let mut side = grid_side("store", store.patches())?;
+    validate_job_dims(store, jobs)?;
+    for job in jobs {
+        side = params.validate(store.patches(), job.classes.len())?;
     }
     Ok(side)
 }

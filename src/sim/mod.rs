@@ -1,22 +1,34 @@
 //! The survey simulation: for one site and species, simulate the operator's clicks, build
 //! the context buffer, precompute what does not depend on the trajectory, and run every
-//! greedy trial of every policy in lockstep, one engine call per step for all trials whose
-//! running buffer needs a fresh score. Rewards are the ground-truth target area of each
-//! first-visited cell.
+//! greedy trial of every policy in lockstep. Rewards are the ground-truth target area of
+//! each first-visited cell.
+//!
+//! A context buffer is a FIFO of *samples*: the K non-target patches taken from one image
+//! (the initial sample from the target image, then one per strong observation). A sample
+//! drawn from image I is the first K non-target patches of I in a seeded order fixed per
+//! image, so every trial that pushes from I pushes the same sample. That makes the score of
+//! a (sample, image) pair shareable by every trial: each step makes one engine call for
+//! the pairs no trial has needed before, and a trial's context score of a patch is the max
+//! over the samples in its buffer. Any patch whose combined f32 scores lie within epsilon
+//! of a threshold or a tie is re-decided in f64 against the trial's whole buffer, so the
+//! decisions, and the curves, are the same on every backend.
 
 pub mod curves;
 pub mod seeds;
 
-use crate::score::{ExemplarSet, Job, ScoreEngine, ScoreParams};
+use crate::score::{
+    block_of_patch, count_classes, decide, decide_exact, exact_class_scores, redecide, ExemplarSet,
+    Job, ScoreEngine, ScoreParams,
+};
 use crate::site::{Cell, Site};
 use crate::survey::clicks::{simulate_clicks, ClickParams, Clicks};
-use crate::survey::context::{sample_non_target, ContextBuffer, ContextMode, ContextParams};
+use crate::survey::context::{ContextMode, ContextParams};
 use crate::survey::policy::{greedy_step, lawnmower, Signal, SignalWeights, StuckRule};
 use crate::survey::segmentation::{HeadParams, SubstrateHead};
 use crate::{Error, Result};
 use curves::{RewardCurve, TIME_POINTS};
 use rand::Rng;
-use rand_chacha::ChaCha8Rng;
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::Arc;
 
 /// One greedy configuration: a signal and, where the signal uses it, a buffer mode.
@@ -105,20 +117,35 @@ impl SimConfig {
                 "the survey needs [target, context]",
             ));
         }
-        self.context.validate()
+        self.context.validate()?;
+        if self.context.capacity % self.context.k != 0 {
+            return Err(Error::config(
+                "context capacity",
+                self.context.capacity,
+                format!(
+                    "must be a multiple of k ({}): the simulator's FIFO holds whole samples",
+                    self.context.k
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
 /// Counters of one species' run, reported in `summary.json`.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RunStats {
-    /// Engine calls made while stepping running trials.
+    /// Engine calls made after the precompute.
     pub engine_calls: u64,
-    /// Images scored in those calls.
-    pub jobs: u64,
+    /// (sample, image) pairs scored by the engine, precompute included.
+    pub pairs_scored: u64,
+    /// Distinct samples (context batches) created.
+    pub samples: u64,
+    /// Observations computed from cached pair scores.
+    pub observations: u64,
     /// Observations answered from a trial's cache (same image, unchanged buffer).
     pub cache_hits: u64,
-    /// Patches re-decided in f64 near a threshold or a tie, over all calls.
+    /// Patches re-decided in f64 near a threshold or a tie.
     pub redecided: u64,
     /// Running-buffer updates (observations with Φ_target ≥ τ).
     pub pushes: u64,
@@ -134,79 +161,224 @@ pub struct SpeciesRun {
     pub stats: RunStats,
 }
 
-/// The per-image decisions a planner reads: classes (to sample context) and sub-block counts.
-#[derive(Debug)]
-struct Observation {
-    class: Vec<u8>,
-    /// `[9, 2]`: target and context per sub-block.
-    blocks: Vec<u32>,
-    target: u32,
+/// What a planner reads from one observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// `[9, 2]`: target and context patches per sub-block.
+    pub blocks: Vec<u32>,
+    /// Φ_target of the whole image.
+    pub target: u32,
+    /// The sample a running buffer pushes after this observation (Φ_target ≥ τ).
+    pub push: Option<u32>,
 }
 
-impl Observation {
-    fn from(score: crate::score::ImageScore) -> Self {
-        Self {
-            target: score.counts[0],
-            class: score.class,
-            blocks: score.block_counts,
-        }
-    }
-}
-
-/// Target exemplars and the initial context buffer of one species.
-pub struct Seeding {
+/// Per-species state shared by every trial: exemplars, samples and the pair-score cache.
+pub struct Experiment<'a> {
+    site: &'a Site,
+    engine: &'a dyn ScoreEngine,
+    cfg: &'a SimConfig,
+    key: seeds::Key,
     pub clicks: Clicks,
-    pub target: ExemplarSet,
-    pub initial: ContextBuffer,
+    target: ExemplarSet,
+    /// `max(S_target, 0)` per patch, `[images, patches]`.
+    target_scores: Vec<f32>,
+    samples: Vec<ExemplarSet>,
+    sample_ids: HashMap<(usize, Vec<u32>), u32>,
+    /// `max(S_sample, 0)` per patch of an image, keyed by (sample, image).
+    pair_scores: HashMap<(u32, u32), Arc<[f32]>>,
+    pick_order: Vec<Option<Vec<u32>>>,
+    block_of: Vec<u32>,
+    pub stats: RunStats,
 }
 
-/// Simulates the clicks and fills the initial buffer with K non-target patches of the
-/// target image (classified with the target exemplars alone, Eq. 9–10).
-pub fn seed_species(
-    site: &Site,
-    species: usize,
-    engine: &dyn ScoreEngine,
-    cfg: &SimConfig,
-    rng: &mut ChaCha8Rng,
-) -> Result<Seeding> {
-    let clicks = simulate_clicks(site, species, &cfg.clicks, rng)?;
-    let store = &site.store;
-    let target = ExemplarSet::from_rows(
-        "target exemplars",
-        clicks.patches.iter().map(|&p| store.patch(clicks.image, p)),
-        store.dim(),
-    )?;
-    let params = ScoreParams {
-        sigma: vec![cfg.params.sigma[0]],
-        ..cfg.params.clone()
-    };
-    let scored = engine.score(
-        store,
-        &[Job {
-            image: clicks.image,
-            classes: vec![&target],
-        }],
-        &params,
-    )?;
-    let picks = sample_non_target(&scored[0].class, 1, cfg.context.k, rng);
-    let mut initial = ContextBuffer::new(cfg.context.capacity, store.dim());
-    initial.push(picks.iter().map(|&p| store.patch(clicks.image, p)))?;
-    Ok(Seeding {
-        clicks,
-        target,
-        initial,
-    })
+impl<'a> Experiment<'a> {
+    /// Simulates the clicks, scores every image against the target, and builds the initial
+    /// sample (K non-target patches of the target image, classified by the target alone).
+    pub fn new(
+        site: &'a Site,
+        species: usize,
+        engine: &'a dyn ScoreEngine,
+        cfg: &'a SimConfig,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let store = &site.store;
+        let key = seeds::Key::new(cfg.seed, &site.name, &site.species[species]);
+        let clicks = simulate_clicks(site, species, &cfg.clicks, &mut key.rng("clicks", 0))?;
+        let target = ExemplarSet::from_rows(
+            "target exemplars",
+            clicks.patches.iter().map(|&p| store.patch(clicks.image, p)),
+            store.dim(),
+        )?;
+        let jobs: Vec<Job> = (0..store.images())
+            .map(|image| Job {
+                image,
+                classes: vec![&target],
+            })
+            .collect();
+        let target_scores = engine.class_maxima(store, &jobs)?.concat();
+        let side = crate::store::grid_side("site patches", store.patches())?;
+        let mut exp = Self {
+            site,
+            engine,
+            cfg,
+            key,
+            clicks,
+            target,
+            target_scores,
+            samples: Vec::new(),
+            sample_ids: HashMap::new(),
+            pair_scores: HashMap::new(),
+            pick_order: vec![None; store.images()],
+            block_of: block_of_patch(side, 3),
+            stats: RunStats::default(),
+        };
+        let image = exp.clicks.image;
+        let sigma = [cfg.params.sigma[0]];
+        let class: Vec<u8> = (0..store.patches())
+            .map(|p| {
+                let s = exp.target_scores[image * store.patches() + p];
+                let d = decide(&[s], &sigma, cfg.params.epsilon);
+                if d.near {
+                    redecide(store.patch(image, p), &[&exp.target], &sigma).0
+                } else {
+                    d.class
+                }
+            })
+            .collect();
+        let initial = exp.sample(image, &class)?;
+        debug_assert_eq!(initial, 0);
+        Ok(exp)
+    }
+
+    /// The sample of image `image` given its classes: the first K non-target patches in
+    /// the image's seeded order. Returns its id, creating it on first use.
+    fn sample(&mut self, image: usize, class: &[u8]) -> Result<u32> {
+        let p = self.site.store.patches();
+        let key = self.key;
+        let order = self.pick_order[image].get_or_insert_with(|| {
+            let mut rng = key.rng("sample-order", image as u64);
+            let mut order: Vec<u32> = (0..p as u32).collect();
+            for i in (1..order.len()).rev() {
+                order.swap(i, rng.random_range(0..=i));
+            }
+            order
+        });
+        let picks: Vec<u32> = order
+            .iter()
+            .copied()
+            .filter(|&q| class[q as usize] != 1)
+            .take(self.cfg.context.k)
+            .collect();
+        if let Some(&id) = self.sample_ids.get(&(image, picks.clone())) {
+            return Ok(id);
+        }
+        let store = &self.site.store;
+        let set = ExemplarSet::from_rows(
+            "context sample",
+            picks.iter().map(|&q| store.patch(image, q as usize)),
+            store.dim(),
+        )?;
+        let id = self.samples.len() as u32;
+        self.samples.push(set);
+        self.sample_ids.insert((image, picks), id);
+        self.stats.samples += 1;
+        Ok(id)
+    }
+
+    /// Scores, in one engine call, every (sample, image) pair not yet cached: one job per
+    /// image, with each missing sample as a class, so an image's patches are read once.
+    fn ensure_pairs(&mut self, wanted: &[(u32, u32)]) -> Result<()> {
+        let mut by_image: HashMap<u32, Vec<u32>> = HashMap::new();
+        let mut seen = HashSet::new();
+        for &(b, image) in wanted {
+            if !self.pair_scores.contains_key(&(b, image)) && seen.insert((b, image)) {
+                by_image.entry(image).or_default().push(b);
+            }
+        }
+        if by_image.is_empty() {
+            return Ok(());
+        }
+        let mut groups: Vec<(u32, Vec<u32>)> = by_image.into_iter().collect();
+        groups.sort_unstable();
+        let jobs: Vec<Job> = groups
+            .iter()
+            .map(|(image, bs)| Job {
+                image: *image as usize,
+                classes: bs.iter().map(|&b| &self.samples[b as usize]).collect(),
+            })
+            .collect();
+        let scored = self.engine.class_maxima(&self.site.store, &jobs)?;
+        drop(jobs);
+        let p = self.site.store.patches();
+        self.stats.engine_calls += 1;
+        for ((image, bs), maxima) in groups.into_iter().zip(scored) {
+            self.stats.pairs_scored += bs.len() as u64;
+            for (c, b) in bs.into_iter().enumerate() {
+                self.pair_scores
+                    .insert((b, image), maxima[c * p..(c + 1) * p].into());
+            }
+        }
+        Ok(())
+    }
+
+    /// The exact (f64) class of patch `x` against the target and a buffer of `live`
+    /// samples: the context score is the max over the samples.
+    fn redecide(&self, live: &[u32], x: &[f32]) -> u8 {
+        let mut classes: Vec<&ExemplarSet> = vec![&self.target];
+        classes.extend(live.iter().map(|&b| &self.samples[b as usize]));
+        let scores = exact_class_scores(x, &classes);
+        let context = scores[1..].iter().copied().fold(0.0f64, f64::max);
+        decide_exact(&[scores[0], context], &self.cfg.params.sigma).0
+    }
+
+    /// Classes and counts of `image` for a buffer holding `live` samples; all their pair
+    /// scores must be cached. With `running`, also the sample to push when Φ_target ≥ τ.
+    fn observe(&mut self, live: &[u32], image: usize, running: bool) -> Result<Observation> {
+        let store = &self.site.store;
+        let p = store.patches();
+        let params = &self.cfg.params;
+        let st = &self.target_scores[image * p..(image + 1) * p];
+        let pairs: Vec<Arc<[f32]>> = live
+            .iter()
+            .map(|&b| self.pair_scores[&(b, image as u32)].clone())
+            .collect();
+        let mut class = vec![0u8; p];
+        for q in 0..p {
+            let sc = pairs.iter().map(|s| s[q]).fold(0.0f32, f32::max);
+            let d = decide(&[st[q], sc], &params.sigma, params.epsilon);
+            class[q] = if d.near {
+                self.stats.redecided += 1;
+                self.redecide(live, store.patch(image, q))
+            } else {
+                d.class
+            };
+        }
+        let (counts, blocks) = count_classes(&class, &self.block_of, 2, 3);
+        self.stats.observations += 1;
+        let push = if running && counts[0] >= self.cfg.context.tau {
+            Some(self.sample(image, &class)?)
+        } else {
+            None
+        };
+        Ok(Observation {
+            blocks,
+            target: counts[0],
+            push,
+        })
+    }
 }
 
 /// One greedy trial's state.
 struct Trial {
     policy: usize,
-    rng: ChaCha8Rng,
+    rng: rand_chacha::ChaCha8Rng,
     pos: Cell,
     visited: Vec<bool>,
     /// Cumulative reward after n visits, n = 0..=cells.
     cum: Vec<f64>,
-    buffer: Option<ContextBuffer>,
+    /// Running only: the FIFO of sample ids and a version that changes on every push.
+    fifo: VecDeque<u32>,
+    version: u64,
     cache: Vec<Option<(u64, Arc<Observation>)>>,
 }
 
@@ -227,61 +399,54 @@ pub fn run_species(
             "has no ground-truth area, so rewards are undefined",
         ));
     }
-    let store = &site.store;
     let grid = &site.grid;
     let cells = grid.cells();
-    let key = seeds::Key::new(cfg.seed, &site.name, &site.species[species]);
-    let mut rng = key.rng("seeding", 0);
-    let seeding = seed_species(site, species, engine, cfg, &mut rng)?;
-    let target = &seeding.target;
-    let mut stats = RunStats::default();
+    let images = site.store.images();
+    if hard_blocks.len() != images * 9 {
+        return Err(Error::input(
+            "hard-substrate counts",
+            format!(
+                "{} values for {images} images × 9 sub-blocks",
+                hard_blocks.len()
+            ),
+        ));
+    }
+    let mut exp = Experiment::new(site, species, engine, cfg)?;
+    let key = exp.key;
 
-    // Trajectory-independent: every image scored against the target and the fixed buffer.
-    let needs_fixed = cfg
-        .policies
-        .iter()
-        .any(|p| p.signal.uses_context() && p.context == Some(ContextMode::Fixed));
-    let fixed: Vec<Arc<Observation>> = if needs_fixed {
-        let jobs: Vec<Job> = (0..store.images())
-            .map(|image| Job {
-                image,
-                classes: vec![target, seeding.initial.exemplars()],
-            })
-            .collect();
-        let scored = engine.score(store, &jobs, &cfg.params)?;
-        stats.redecided += scored.iter().map(|s| s.redecided as u64).sum::<u64>();
-        scored
-            .into_iter()
-            .map(|s| Arc::new(Observation::from(s)))
-            .collect()
-    } else {
-        Vec::new()
-    };
+    // Trajectory-independent: the initial sample against every image (the Fixed buffer).
+    let uses_buffer = cfg.policies.iter().any(|p| p.context.is_some());
+    let mut fixed: Vec<Option<Arc<Observation>>> = vec![None; images];
+    if uses_buffer {
+        let all: Vec<(u32, u32)> = (0..images as u32).map(|i| (0, i)).collect();
+        exp.ensure_pairs(&all)?;
+        exp.stats.engine_calls = 0;
+    }
 
     let mut curves = vec![lawnmower_curve(site, species, total)];
     let starts: Vec<Cell> = (0..cfg.trials)
         .map(|k| grid.cell(key.rng("start", k as u64).random_range(0..cells)))
         .collect();
+    let capacity = cfg.context.capacity / cfg.context.k;
     let mut trials: Vec<Trial> = Vec::new();
     for (pi, policy) in cfg.policies.iter().enumerate() {
+        let name = format!("{}/{}", policy.signal.name(), policy.context_name());
         for (k, &start) in starts.iter().enumerate() {
             trials.push(Trial {
                 policy: pi,
-                rng: key.rng(
-                    &format!("{}/{}", policy.signal.name(), policy.context_name()),
-                    k as u64,
-                ),
+                rng: key.rng(&name, k as u64),
                 pos: start,
                 visited: vec![false; cells],
-                cum: Vec::with_capacity(cells + 1),
-                buffer: (policy.context == Some(ContextMode::Running))
-                    .then(|| seeding.initial.clone()),
-                cache: vec![None; store.images()],
+                cum: vec![0.0],
+                fifo: VecDeque::from([0]),
+                version: 0,
+                cache: if policy.context == Some(ContextMode::Running) {
+                    vec![None; images]
+                } else {
+                    Vec::new()
+                },
             });
         }
-    }
-    for trial in &mut trials {
-        trial.cum.push(0.0);
     }
 
     for t in 0..cells {
@@ -300,21 +465,53 @@ pub fn run_species(
         if t + 1 == cells {
             break;
         }
-        score_running(site, target, engine, cfg, &mut trials, &mut stats)?;
+        // Which observations are needed, and the pair scores behind them.
+        let mut wanted = Vec::new();
+        for trial in &trials {
+            let image = site.candidate[grid.index(trial.pos)];
+            match cfg.policies[trial.policy].context {
+                Some(ContextMode::Running) => {
+                    if !matches!(&trial.cache[image], Some((v, _)) if *v == trial.version) {
+                        wanted.extend(trial.fifo.iter().map(|&b| (b, image as u32)));
+                    }
+                }
+                Some(ContextMode::Fixed) | None => {}
+            }
+        }
+        exp.ensure_pairs(&wanted)?;
         for trial in &mut trials {
             let policy = cfg.policies[trial.policy];
             let image = site.candidate[grid.index(trial.pos)];
             let obs: Option<Arc<Observation>> = match policy.context {
-                Some(ContextMode::Running) => trial.cache[image].as_ref().map(|(_, o)| o.clone()),
-                Some(ContextMode::Fixed) => Some(fixed[image].clone()),
+                Some(ContextMode::Running) => Some(match &trial.cache[image] {
+                    Some((v, o)) if *v == trial.version => {
+                        exp.stats.cache_hits += 1;
+                        o.clone()
+                    }
+                    _ => {
+                        let live: Vec<u32> = trial.fifo.iter().copied().collect();
+                        let o = Arc::new(exp.observe(&live, image, true)?);
+                        trial.cache[image] = Some((trial.version, o.clone()));
+                        o
+                    }
+                }),
+                Some(ContextMode::Fixed) => Some(match &fixed[image] {
+                    Some(o) => o.clone(),
+                    None => {
+                        let o = Arc::new(exp.observe(&[0], image, false)?);
+                        fixed[image] = Some(o.clone());
+                        o
+                    }
+                }),
                 None => None,
             };
-            if let (Some(buffer), Some(obs)) = (trial.buffer.as_mut(), obs.as_ref()) {
-                if obs.target >= cfg.context.tau {
-                    let picks = sample_non_target(&obs.class, 1, cfg.context.k, &mut trial.rng);
-                    buffer.push(picks.iter().map(|&p| store.patch(image, p)))?;
-                    stats.pushes += 1;
+            if let Some(push) = obs.as_ref().and_then(|o| o.push) {
+                trial.fifo.push_back(push);
+                if trial.fifo.len() > capacity {
+                    trial.fifo.pop_front();
                 }
+                trial.version += 1;
+                exp.stats.pushes += 1;
             }
             let hard = &hard_blocks[image * 9..image * 9 + 9];
             let value = |r: usize, s: usize| {
@@ -355,52 +552,10 @@ pub fn run_species(
     Ok(SpeciesRun {
         site: site.name.clone(),
         species: site.species[species].clone(),
-        clicks: seeding.clicks,
+        clicks: exp.clicks.clone(),
         curves,
-        stats,
+        stats: exp.stats.clone(),
     })
-}
-
-/// Scores, in one engine call, the current image of every running trial whose cache lacks
-/// it for the buffer's current version.
-fn score_running(
-    site: &Site,
-    target: &ExemplarSet,
-    engine: &dyn ScoreEngine,
-    cfg: &SimConfig,
-    trials: &mut [Trial],
-    stats: &mut RunStats,
-) -> Result<()> {
-    let mut owners = Vec::new();
-    let mut jobs = Vec::new();
-    for (k, trial) in trials.iter().enumerate() {
-        let Some(buffer) = trial.buffer.as_ref() else {
-            continue;
-        };
-        let image = site.candidate[site.grid.index(trial.pos)];
-        match &trial.cache[image] {
-            Some((v, _)) if *v == buffer.version() => stats.cache_hits += 1,
-            _ => {
-                owners.push((k, image, buffer.version()));
-                jobs.push(Job {
-                    image,
-                    classes: vec![target, buffer.exemplars()],
-                });
-            }
-        }
-    }
-    if jobs.is_empty() {
-        return Ok(());
-    }
-    let scored = engine.score(&site.store, &jobs, &cfg.params)?;
-    drop(jobs);
-    stats.engine_calls += 1;
-    stats.jobs += scored.len() as u64;
-    for ((k, image, version), s) in owners.into_iter().zip(scored) {
-        stats.redecided += s.redecided as u64;
-        trials[k].cache[image] = Some((version, Arc::new(Observation::from(s))));
-    }
-    Ok(())
 }
 
 /// The lawnmower's curve: one deterministic trajectory.
