@@ -1,4 +1,8 @@
 //! The one integration-test binary: a module per area, shared helpers in `common`.
 
+mod cli;
 mod common;
 mod gpu;
+mod rewards;
+mod scoring;
+mod survey;

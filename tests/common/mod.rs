@@ -19,3 +19,24 @@ pub fn uniform(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
 pub fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("create a temporary directory")
 }
+
+/// Runs the built `reefscout` binary with `args`, with a backtrace requested so a panic
+/// would show one, and returns its output.
+pub fn reefscout(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+        .args(args)
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("run the reefscout binary")
+}
+
+/// `n` values from a standard normal distribution (Box–Muller), for isotropic noise.
+pub fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| {
+            let u: f64 = rng.random_range(f64::EPSILON..1.0);
+            let v: f64 = rng.random_range(0.0..1.0);
+            ((-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
+        })
+        .collect()
+}

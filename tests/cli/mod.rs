@@ -1,0 +1,206 @@
+//! `reefscout demo` end to end through the built binary: determinism of `curves.csv` for a
+//! seed, its exact header, rows and names, `summary.json` and the PNGs, and one-line errors
+//! without a backtrace or a `summary.json` on bad input.
+//!
+//! Each demo run is one sparse site at d=16 with 1 trial (about 11 s in the dev profile on
+//! 2 cores); the seed-0 run is shared by the tests that only read its outputs.
+
+use crate::common::{reefscout, tempdir};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use std::sync::OnceLock;
+use tempfile::TempDir;
+
+const HEADER: &str = "site,species,policy,context,time_pct,mean_pct,std_pct,trials";
+const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];
+const CONFIGS: [(&str, &str); 10] = [
+    ("lawnmower", "none"),
+    ("target", "fixed"),
+    ("target", "running"),
+    ("ec", "fixed"),
+    ("ec", "running"),
+    ("target+ec", "fixed"),
+    ("target+ec", "running"),
+    ("segmentation", "none"),
+    ("segmentation+target", "fixed"),
+    ("segmentation+target", "running"),
+];
+const TRIALS: &str = "1";
+
+/// Runs the demo into `dir/out` and returns the output directory and the process output.
+fn demo(dir: &Path, seed: u64) -> (PathBuf, Output) {
+    let out = dir.join("out");
+    let seed = seed.to_string();
+    let o = reefscout(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        &seed,
+        "--trials",
+        TRIALS,
+        "--dim",
+        "16",
+        "--sites",
+        "sparse",
+    ]);
+    assert!(
+        o.status.success(),
+        "demo --seed {seed} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (out, o)
+}
+
+/// The seed-0 demo, run once for every test that reads it.
+fn seed0() -> &'static (TempDir, PathBuf, Output) {
+    static RUN: OnceLock<(TempDir, PathBuf, Output)> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = tempdir();
+        let (out, o) = demo(dir.path(), 0);
+        (dir, out, o)
+    })
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()))
+}
+
+#[test]
+fn demo_same_seed_same_curves_other_seed_other_curves() {
+    let (_, out0, _) = seed0();
+    let a = read(&out0.join("curves.csv"));
+    let dir = tempdir();
+    let (out, _) = demo(dir.path(), 0);
+    let b = read(&out.join("curves.csv"));
+    assert!(a == b, "seed 0 twice gave different curves.csv");
+    let dir1 = tempdir();
+    let (out1, _) = demo(dir1.path(), 1);
+    let c = read(&out1.join("curves.csv"));
+    assert!(a != c, "seeds 0 and 1 gave the same curves.csv");
+    assert_eq!(
+        a.iter().filter(|&&b| b == b'\n').count(),
+        c.iter().filter(|&&b| b == b'\n').count(),
+        "same layout for another seed"
+    );
+}
+
+#[test]
+fn demo_curves_csv_has_the_header_rows_and_names() {
+    let (_, out, _) = seed0();
+    let text = String::from_utf8(read(&out.join("curves.csv"))).expect("UTF-8 CSV");
+    assert!(text.ends_with('\n'));
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some(HEADER));
+    // (site, species, policy, context) → rows in order.
+    let mut curves: BTreeMap<(String, String, String, String), Vec<Vec<String>>> = BTreeMap::new();
+    for (k, line) in lines.enumerate() {
+        let f: Vec<String> = line.split(',').map(str::to_string).collect();
+        assert_eq!(f.len(), 8, "row {k}: {line}");
+        curves
+            .entry((f[0].clone(), f[1].clone(), f[2].clone(), f[3].clone()))
+            .or_default()
+            .push(f);
+    }
+    let want: BTreeSet<(String, String, String, String)> = SPECIES
+        .iter()
+        .flat_map(|s| {
+            CONFIGS
+                .iter()
+                .map(move |(p, c)| ("sparse".into(), s.to_string(), p.to_string(), c.to_string()))
+        })
+        .collect();
+    let got: BTreeSet<_> = curves.keys().cloned().collect();
+    assert_eq!(got, want, "one curve per species and configuration");
+    for (key, rows) in &curves {
+        assert_eq!(rows.len(), 101, "{key:?}: rows");
+        let mut last = 0.0f64;
+        for (t, f) in rows.iter().enumerate() {
+            assert_eq!(f[4], t.to_string(), "{key:?}: time_pct in order");
+            let mean: f64 = f[5].parse().unwrap();
+            let std: f64 = f[6].parse().unwrap();
+            assert!((0.0..=100.0).contains(&mean), "{key:?} t={t}: mean {mean}");
+            assert!(mean >= last, "{key:?} t={t}: mean decreases");
+            assert!(std >= 0.0, "{key:?} t={t}: std {std}");
+            let want_trials = if key.2 == "lawnmower" { "1" } else { TRIALS };
+            assert_eq!(f[7], want_trials, "{key:?}: trials");
+            if TRIALS == "1" {
+                assert_eq!(f[6], "0.0000", "{key:?}: one trial has no spread");
+            }
+            last = mean;
+        }
+        assert_eq!(rows[0][5], "0.0000", "{key:?}: nothing sampled at time 0");
+        if key.2 == "lawnmower" {
+            assert_eq!(
+                rows[100][5], "100.0000",
+                "{key:?}: the lawnmower ends at 100%"
+            );
+        }
+    }
+}
+
+#[test]
+fn demo_writes_summary_json_and_pngs() {
+    let (_, out, o) = seed0();
+    let json: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("summary.json"))).expect("summary.json parses");
+    assert_eq!(json["seed"], 0);
+    assert_eq!(json["trials"], 1);
+    assert_eq!(json["dim"], 16);
+    assert_eq!(json["sites"], serde_json::json!(["sparse"]));
+    let runs = json["runs"].as_array().expect("runs is an array");
+    assert_eq!(runs.len(), 3, "one run per species");
+    for (run, species) in runs.iter().zip(SPECIES) {
+        assert_eq!(run["site"], "sparse");
+        assert_eq!(run["species"], species);
+        assert_eq!(run["curves"].as_array().map(Vec::len), Some(CONFIGS.len()));
+    }
+    for species in SPECIES {
+        let png = read(&out.join(format!("reward_sparse_{species}.png")));
+        assert!(png.len() > 1000, "{species}: PNG of {} bytes", png.len());
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{species}: not a PNG");
+    }
+    // No temp files are left behind by the atomic writes.
+    let names: Vec<String> = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+    // Quiet on a non-terminal: nothing on stderr; the table on stdout.
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("target+ec"), "{stdout}");
+}
+
+#[test]
+fn demo_bad_input_is_one_line_without_backtrace_or_summary() {
+    for bad in [["--trials", "0"], ["--dim", "0"]] {
+        let dir = tempdir();
+        let out = dir.path().join("out");
+        let mut args = vec!["demo", "--out", out.to_str().unwrap(), "--sites", "sparse"];
+        args.extend(bad);
+        let o = reefscout(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{bad:?} succeeded");
+        assert_eq!(o.status.code(), Some(1), "{bad:?}: exit code ({stderr})");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{bad:?}: {stderr}");
+        assert!(stderr.starts_with("error:"), "{bad:?}: {stderr}");
+        assert!(
+            stderr.contains(bad[0].trim_start_matches('-')),
+            "{bad:?}: {stderr}"
+        );
+        assert!(
+            !stderr.contains("panicked") && !stderr.contains("backtrace"),
+            "{bad:?}: {stderr}"
+        );
+        assert!(
+            !out.join("summary.json").exists(),
+            "{bad:?}: summary.json written"
+        );
+    }
+}

@@ -1,0 +1,289 @@
+//! The survey's inputs (Eq. 9–11 and the simulated clicks): FIFO semantics of the context
+//! buffer, sampling of non-target patches, and clicks drawn from ground truth on a small
+//! synthetic site.
+
+use crate::common::rng;
+use rand::Rng;
+use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use reefscout::site::Site;
+use reefscout::survey::clicks::{richest_images, simulate_clicks, ClickParams};
+use reefscout::survey::context::{sample_non_target, ContextBuffer, ContextParams};
+use std::collections::HashSet;
+use std::sync::OnceLock;
+
+/// Row `i` of dimension `dim`: every value encodes `i`, so order is easy to read back.
+fn row(i: usize, dim: usize) -> Vec<f32> {
+    (0..dim).map(|k| i as f32 + 0.01 * k as f32 + 1.0).collect()
+}
+
+fn ids(buf: &ContextBuffer) -> Vec<usize> {
+    buf.rows().map(|r| (r[0] - 1.0).round() as usize).collect()
+}
+
+#[test]
+fn context_buffer_is_a_bounded_fifo() {
+    let dim = 3;
+    let mut buf = ContextBuffer::new(5, dim);
+    assert!(buf.is_empty());
+    assert_eq!(buf.version(), 0);
+    assert!(buf.exemplars().is_empty());
+
+    let rows: Vec<Vec<f32>> = (0..12).map(|i| row(i, dim)).collect();
+    buf.push(rows[0..3].iter().map(|r| r.as_slice())).unwrap();
+    assert_eq!(ids(&buf), vec![0, 1, 2]);
+    assert_eq!(buf.version(), 1);
+
+    // Overflow by 2: the two oldest go, order is kept.
+    buf.push(rows[3..7].iter().map(|r| r.as_slice())).unwrap();
+    assert_eq!(buf.len(), 5);
+    assert_eq!(ids(&buf), vec![2, 3, 4, 5, 6]);
+    assert_eq!(buf.version(), 2);
+
+    // A push larger than the capacity keeps only its last `capacity` rows.
+    buf.push(rows[5..12].iter().map(|r| r.as_slice())).unwrap();
+    assert_eq!(ids(&buf), vec![7, 8, 9, 10, 11]);
+    assert_eq!(buf.version(), 3);
+
+    // The exemplar set mirrors the rows, oldest first.
+    let set = buf.exemplars();
+    assert_eq!(set.len(), 5);
+    assert_eq!(set.dim(), dim);
+    let flat: Vec<f32> = buf.rows().flatten().copied().collect();
+    assert_eq!(set.raw(), flat.as_slice());
+    for (j, r) in buf.rows().enumerate() {
+        assert_eq!(set.row(j), r);
+    }
+
+    // An empty push changes nothing, not even the version.
+    buf.push(std::iter::empty()).unwrap();
+    assert_eq!(buf.version(), 3);
+    assert_eq!(ids(&buf), vec![7, 8, 9, 10, 11]);
+
+    // Single pushes each bump the version and drop exactly one oldest row.
+    for i in 0..3 {
+        buf.push([row(20 + i, dim).as_slice()]).unwrap();
+        assert_eq!(buf.version(), 4 + i as u64);
+        assert_eq!(buf.len(), 5);
+    }
+    assert_eq!(ids(&buf), vec![10, 11, 20, 21, 22]);
+}
+
+#[test]
+fn context_buffer_at_paper_sizes() {
+    // K = 25 per push, M = 200: after 10 pushes the buffer holds pushes 3..=10.
+    let p = ContextParams::default();
+    assert_eq!((p.k, p.capacity, p.tau), (25, 200, 5));
+    let dim = 2;
+    let mut buf = ContextBuffer::new(p.capacity, dim);
+    for push in 0..10 {
+        let rows: Vec<Vec<f32>> = (0..p.k).map(|j| row(push * p.k + j, dim)).collect();
+        buf.push(rows.iter().map(|r| r.as_slice())).unwrap();
+        assert_eq!(buf.len(), ((push + 1) * p.k).min(p.capacity));
+    }
+    assert_eq!(ids(&buf), (50..250).collect::<Vec<_>>());
+    assert_eq!(buf.version(), 10);
+}
+
+#[test]
+fn context_buffer_refuses_a_row_of_the_wrong_dim() {
+    let mut buf = ContextBuffer::new(4, 3);
+    let err = buf
+        .push([[1.0f32, 2.0].as_slice()])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("context buffer"), "{err}");
+    assert!(err.contains("dim 2") && err.contains("dim 3"), "{err}");
+    assert!(buf.is_empty());
+    assert_eq!(buf.version(), 0);
+}
+
+#[test]
+fn context_params_validate() {
+    assert!(ContextParams::default().validate().is_ok());
+    let zero_k = ContextParams {
+        k: 0,
+        ..ContextParams::default()
+    };
+    assert!(zero_k.validate().is_err());
+    let small = ContextParams {
+        k: 25,
+        capacity: 24,
+        tau: 5,
+    };
+    let err = small.validate().unwrap_err().to_string();
+    assert!(err.contains("capacity"), "{err}");
+    let equal = ContextParams {
+        k: 25,
+        capacity: 25,
+        tau: 0,
+    };
+    assert!(equal.validate().is_ok());
+}
+
+#[test]
+fn sample_non_target_takes_distinct_non_target_patches() {
+    for seed in 0..50u64 {
+        let mut r = rng(seed);
+        let n = r.random_range(1..400);
+        let class: Vec<u8> = (0..n).map(|_| r.random_range(0..3u8)).collect();
+        let target = r.random_range(0..3u8);
+        let k = r.random_range(0..60);
+        let picks = sample_non_target(&class, target, k, &mut r);
+        let eligible = class.iter().filter(|&&c| c != target).count();
+        assert_eq!(picks.len(), k.min(eligible), "seed {seed}");
+        assert!(
+            picks.iter().all(|&p| p < n && class[p] != target),
+            "seed {seed}"
+        );
+        let distinct: HashSet<usize> = picks.iter().copied().collect();
+        assert_eq!(distinct.len(), picks.len(), "seed {seed}: repeated index");
+    }
+}
+
+#[test]
+fn sample_non_target_takes_all_when_fewer_than_k() {
+    let class = [1u8, 0, 1, 2, 1, 0, 1];
+    let mut picks = sample_non_target(&class, 1, 25, &mut rng(3));
+    picks.sort_unstable();
+    assert_eq!(picks, vec![1, 3, 5]);
+    assert!(sample_non_target(&[1u8; 9], 1, 5, &mut rng(3)).is_empty());
+    assert!(sample_non_target(&class, 1, 0, &mut rng(3)).is_empty());
+}
+
+#[test]
+fn sample_non_target_is_seeded_and_uniform_enough() {
+    let class: Vec<u8> = (0..100).map(|i| (i % 4 == 0) as u8).collect();
+    let a = sample_non_target(&class, 1, 10, &mut rng(42));
+    let b = sample_non_target(&class, 1, 10, &mut rng(42));
+    assert_eq!(a, b, "same seed, same sample");
+    let c = sample_non_target(&class, 1, 10, &mut rng(43));
+    assert_ne!(a, c, "another seed, another sample");
+    // Over many seeds every eligible patch is drawn (75 eligible, 10 per draw, 200 draws:
+    // a given patch is missed with probability (65/75)^200 ≈ 4e-13).
+    let mut seen = HashSet::new();
+    for seed in 0..200 {
+        seen.extend(sample_non_target(&class, 1, 10, &mut rng(seed)));
+    }
+    assert_eq!(seen.len(), 75);
+}
+
+/// An 8×8 sparse site over 8 m (1 m cells, 9×9 patches of 0.33 m): small enough to build in
+/// milliseconds, fine enough that every species has patches with coverage ≥ 0.5 (at the
+/// default 20 m the 0.83 m patches never reach it for antillogorgia's small colonies).
+fn small_site() -> &'static Site {
+    static SITE: OnceLock<Site> = OnceLock::new();
+    SITE.get_or_init(|| {
+        generate(&SyntheticSpec {
+            grid: 8,
+            patch_side: 9,
+            dim: 16,
+            site_m: 8.0,
+            ..SyntheticSpec::new(SiteKind::Sparse)
+        })
+        .expect("generate a small synthetic site")
+    })
+}
+
+#[test]
+fn small_synthetic_site_is_consistent() {
+    let site = small_site();
+    site.validate().unwrap();
+    assert_eq!(site.grid.cells(), 64);
+    assert_eq!(site.store.patches(), 81);
+    assert_eq!(site.store.dim(), 16);
+    assert_eq!(site.species, ["gorgonia", "orbicella", "antillogorgia"]);
+}
+
+#[test]
+fn richest_images_ranks_by_ground_truth_area() {
+    let site = small_site();
+    for s in 0..site.species.len() {
+        let ranked = richest_images(site, s);
+        assert_eq!(ranked.len(), site.store.images());
+        let area = |i: usize| -> f32 { (0..81).map(|q| site.cover(i, q, s)).sum() };
+        for w in ranked.windows(2) {
+            assert!(area(w[0]) >= area(w[1]), "species {s}: {w:?} out of order");
+        }
+    }
+}
+
+#[test]
+fn simulated_clicks_come_from_a_rich_image_and_covered_patches() {
+    let site = small_site();
+    let params = ClickParams::default();
+    assert_eq!(
+        (params.clicks, params.min_cover, params.richest),
+        (5, 0.5, 5)
+    );
+    for s in 0..site.species.len() {
+        // The images among which the target image may be drawn: the `richest` richest that
+        // have at least one clickable patch.
+        let clickable = |i: usize| -> Vec<usize> {
+            (0..81)
+                .filter(|&q| site.cover(i, q, s) >= params.min_cover)
+                .collect()
+        };
+        let allowed: Vec<usize> = richest_images(site, s)
+            .into_iter()
+            .filter(|&i| !clickable(i).is_empty())
+            .take(params.richest)
+            .collect();
+        assert!(!allowed.is_empty(), "species {s} has no clickable patch");
+        let mut images = HashSet::new();
+        for seed in 0..40 {
+            let clicks = simulate_clicks(site, s, &params, &mut rng(seed)).unwrap();
+            assert!(
+                allowed.contains(&clicks.image),
+                "species {s}: image {}",
+                clicks.image
+            );
+            images.insert(clicks.image);
+            let pool = clickable(clicks.image);
+            assert_eq!(clicks.patches.len(), params.clicks.min(pool.len()));
+            let distinct: HashSet<usize> = clicks.patches.iter().copied().collect();
+            assert_eq!(distinct.len(), clicks.patches.len(), "repeated click");
+            for &p in &clicks.patches {
+                assert!(
+                    site.cover(clicks.image, p, s) >= params.min_cover,
+                    "species {s} image {} patch {p}: coverage {}",
+                    clicks.image,
+                    site.cover(clicks.image, p, s)
+                );
+            }
+            let again = simulate_clicks(site, s, &params, &mut rng(seed)).unwrap();
+            assert_eq!(clicks, again, "same seed, same clicks");
+        }
+        if allowed.len() > 1 {
+            assert!(images.len() > 1, "species {s}: always image {images:?}");
+        }
+    }
+}
+
+#[test]
+fn simulated_clicks_respect_richest_one_and_fail_without_coverage() {
+    let site = small_site();
+    let one = ClickParams {
+        richest: 1,
+        ..ClickParams::default()
+    };
+    for s in 0..site.species.len() {
+        let first = simulate_clicks(site, s, &one, &mut rng(0)).unwrap().image;
+        for seed in 1..10 {
+            assert_eq!(
+                simulate_clicks(site, s, &one, &mut rng(seed))
+                    .unwrap()
+                    .image,
+                first
+            );
+        }
+    }
+    // Coverage is at most 1, so nothing is clickable above it.
+    let none = ClickParams {
+        min_cover: 1.01,
+        ..ClickParams::default()
+    };
+    let err = simulate_clicks(site, 0, &none, &mut rng(0))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("sparse") && err.contains("gorgonia"), "{err}");
+}
