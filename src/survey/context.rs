@@ -85,34 +85,41 @@ impl ContextBuffer {
         }
     }
 
-    /// Appends rows in order, dropping the oldest beyond capacity.
+    /// Appends rows in order, dropping the oldest beyond capacity (a capacity-0 buffer stays
+    /// empty). A row of the wrong dim
+    /// refuses the whole push and leaves the buffer unchanged.
     pub fn push<'a>(&mut self, rows: impl IntoIterator<Item = &'a [f32]>) -> Result<()> {
-        let mut pushed = false;
+        let rows: Vec<&[f32]> = rows.into_iter().collect();
+        if let Some(bad) = rows.iter().find(|r| r.len() != self.dim) {
+            return Err(Error::input(
+                "context buffer",
+                format!(
+                    "row of dim {} pushed into a buffer of dim {}",
+                    bad.len(),
+                    self.dim
+                ),
+            ));
+        }
+        if rows.is_empty() || self.capacity == 0 {
+            return Ok(());
+        }
+        let set = ExemplarSet::from_rows(
+            "context buffer",
+            self.rows
+                .iter()
+                .map(|r| r.as_slice())
+                .chain(rows.iter().copied())
+                .skip((self.rows.len() + rows.len()).saturating_sub(self.capacity)),
+            self.dim,
+        )?;
         for row in rows {
-            if row.len() != self.dim {
-                return Err(Error::input(
-                    "context buffer",
-                    format!(
-                        "row of dim {} pushed into a buffer of dim {}",
-                        row.len(),
-                        self.dim
-                    ),
-                ));
-            }
             if self.rows.len() == self.capacity {
                 self.rows.pop_front();
             }
             self.rows.push_back(row.to_vec());
-            pushed = true;
         }
-        if pushed {
-            self.set = ExemplarSet::from_rows(
-                "context buffer",
-                self.rows.iter().map(|r| r.as_slice()),
-                self.dim,
-            )?;
-            self.version += 1;
-        }
+        self.set = set;
+        self.version += 1;
         Ok(())
     }
 

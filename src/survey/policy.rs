@@ -136,6 +136,9 @@ pub fn greedy_step<R: Rng>(
     if !unvisited.is_empty() {
         return unvisited[rng.random_range(0..unvisited.len())];
     }
+    if all.is_empty() {
+        return here; // a 1×1 grid: nowhere to go
+    }
     match stuck {
         StuckRule::RandomStep => all[rng.random_range(0..all.len())],
         StuckRule::NearestUnvisited => step_toward_nearest_unvisited(grid, here, visited)

@@ -665,3 +665,17 @@ fn run_species_refuses_bad_configs() {
     sigma.params.sigma = vec![0.3];
     assert!(run_species(&site, 0, &hard, &e, &sigma, &|_| {}).is_err());
 }
+
+#[test]
+fn greedy_on_a_one_cell_grid_stays_put() {
+    let grid = Grid {
+        rows: 1,
+        cols: 1,
+        cell_m: 1.0,
+    };
+    let here = Cell { row: 0, col: 0 };
+    for stuck in [StuckRule::RandomStep, StuckRule::NearestUnvisited] {
+        let next = greedy_step(&grid, here, &[true], |_, _| 1.0, stuck, &mut rng(1));
+        assert_eq!(next, here);
+    }
+}

@@ -287,3 +287,25 @@ fn simulated_clicks_respect_richest_one_and_fail_without_coverage() {
         .to_string();
     assert!(err.contains("sparse") && err.contains("gorgonia"), "{err}");
 }
+
+#[test]
+fn push_with_a_bad_row_leaves_the_buffer_unchanged() {
+    let mut buf = ContextBuffer::new(3, 4);
+    buf.push([row(0, 4).as_slice(), row(1, 4).as_slice()])
+        .unwrap();
+    let before: Vec<Vec<f32>> = buf.rows().map(|r| r.to_vec()).collect();
+    let (good, bad) = (row(2, 4), row(3, 5));
+    assert!(buf.push([good.as_slice(), bad.as_slice()]).is_err());
+    let after: Vec<Vec<f32>> = buf.rows().map(|r| r.to_vec()).collect();
+    assert_eq!(after, before);
+    assert_eq!(buf.version(), 1);
+    assert_eq!(buf.exemplars().len(), 2);
+}
+
+#[test]
+fn capacity_zero_buffer_stays_empty() {
+    let mut buf = ContextBuffer::new(0, 4);
+    buf.push([row(0, 4).as_slice()]).unwrap();
+    assert_eq!(buf.len(), 0);
+    assert!(buf.exemplars().is_empty());
+}
