@@ -3,6 +3,7 @@
 //! `summary.json` and one PNG per site and species into `--out`.
 
 use crate::report::{self, write_atomic};
+use crate::score::backend::{make_engine, BackendChoice};
 use crate::score::ScoreEngine;
 use crate::sim::curves::RewardCurve;
 use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
@@ -40,6 +41,15 @@ pub struct DemoArgs {
     /// What a greedy trial boxed in by visited cells does.
     #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
     pub stuck: StuckRule,
+    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// Cells per side of each site's grid (the paper's sites: 30 over 20 m).
+    #[arg(long, default_value_t = 30)]
+    pub grid: usize,
+    /// Patches per side of each image (DINOv2 at 518 px: 37).
+    #[arg(long, default_value_t = 37)]
+    pub patch_side: usize,
 }
 
 /// The demo as a validated, typed configuration.
@@ -54,6 +64,16 @@ impl DemoArgs {
     pub fn to_config(&self) -> crate::Result<DemoConfig> {
         if self.dim == 0 {
             return Err(crate::Error::config("--dim", 0, "must be ≥ 1"));
+        }
+        if self.grid < 3 {
+            return Err(crate::Error::config("--grid", self.grid, "must be ≥ 3"));
+        }
+        if self.patch_side < 3 {
+            return Err(crate::Error::config(
+                "--patch-side",
+                self.patch_side,
+                "must be ≥ 3 so every image has 3×3 sub-blocks",
+            ));
         }
         if self.sites.is_empty() {
             return Err(crate::Error::config(
@@ -73,6 +93,8 @@ impl DemoArgs {
             .map(|&kind| SyntheticSpec {
                 seed: self.seed,
                 dim: self.dim,
+                grid: self.grid,
+                patch_side: self.patch_side,
                 ..SyntheticSpec::new(kind)
             })
             .collect();
@@ -220,9 +242,12 @@ pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::R
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let cfg = args.to_config()?;
-    let engine = crate::score::cpu::CpuEngine::default();
+    let (engine, notice) = make_engine(args.backend)?;
+    if let Some(notice) = notice {
+        eprintln!("{notice}");
+    }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let out = run_demo(&cfg, &engine, show)?;
+    let out = run_demo(&cfg, engine.as_ref(), show)?;
     write_outputs(&cfg, &out, &cfg.out).with_context(|| "writing the demo's outputs")?;
     println!(
         "{}",

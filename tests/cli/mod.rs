@@ -2,8 +2,8 @@
 //! seed, its exact header, rows and names, `summary.json` and the PNGs, and one-line errors
 //! without a backtrace or a `summary.json` on bad input.
 //!
-//! Each demo run is one sparse site at d=16 with 1 trial (about 11 s in the dev profile on
-//! 2 cores); the seed-0 run is shared by the tests that only read its outputs.
+//! Each demo run is one sparse site on a 12×12 grid with 25×25 patches at d=16 and 2
+//! trials (about a second); the seed-0 run is shared by the tests that only read its outputs.
 
 use crate::common::{reefscout, tempdir};
 use std::collections::{BTreeMap, BTreeSet};
@@ -26,11 +26,15 @@ const CONFIGS: [(&str, &str); 10] = [
     ("segmentation+target", "fixed"),
     ("segmentation+target", "running"),
 ];
-const TRIALS: &str = "1";
+const TRIALS: &str = "2";
 
 /// Runs the demo into `dir/out` and returns the output directory and the process output.
 fn demo(dir: &Path, seed: u64) -> (PathBuf, Output) {
-    let out = dir.join("out");
+    demo_on(dir, seed, "cpu")
+}
+
+fn demo_on(dir: &Path, seed: u64, backend: &str) -> (PathBuf, Output) {
+    let out = dir.join(format!("out-{backend}"));
     let seed = seed.to_string();
     let o = reefscout(&[
         "demo",
@@ -42,8 +46,14 @@ fn demo(dir: &Path, seed: u64) -> (PathBuf, Output) {
         TRIALS,
         "--dim",
         "16",
+        "--grid",
+        "12",
+        "--patch-side",
+        "25",
         "--sites",
         "sparse",
+        "--backend",
+        backend,
     ]);
     assert!(
         o.status.success(),
@@ -146,7 +156,7 @@ fn demo_writes_summary_json_and_pngs() {
     let json: serde_json::Value =
         serde_json::from_slice(&read(&out.join("summary.json"))).expect("summary.json parses");
     assert_eq!(json["seed"], 0);
-    assert_eq!(json["trials"], 1);
+    assert_eq!(json["trials"], TRIALS.parse::<u64>().unwrap());
     assert_eq!(json["dim"], 16);
     assert_eq!(json["sites"], serde_json::json!(["sparse"]));
     let runs = json["runs"].as_array().expect("runs is an array");
@@ -203,4 +213,28 @@ fn demo_bad_input_is_one_line_without_backtrace_or_summary() {
             "{bad:?}: summary.json written"
         );
     }
+}
+
+#[test]
+fn demo_curves_are_identical_on_cpu_and_gpu() {
+    let dir = tempdir();
+    let (cpu, _) = demo_on(dir.path(), 3, "cpu");
+    let (gpu, o) = demo_on(dir.path(), 3, "gpu");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("engine: gpu"), "{stdout}");
+    assert_eq!(
+        read(&cpu.join("curves.csv")),
+        read(&gpu.join("curves.csv")),
+        "curves.csv differs between the cpu and gpu backends"
+    );
+}
+
+#[test]
+fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
+    let dir = tempdir();
+    let (_, o) = demo_on(dir.path(), 0, "auto");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    // lavapipe is the only adapter in CI: auto falls back to the CPU engine and says so once.
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.starts_with("notice:"), "{stderr}");
 }

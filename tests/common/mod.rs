@@ -23,9 +23,13 @@ pub fn tempdir() -> tempfile::TempDir {
 /// Runs the built `reefscout` binary with `args`, with a backtrace requested so a panic
 /// would show one, and returns its output.
 pub fn reefscout(args: &[&str]) -> std::process::Output {
+    // Mesa's Vulkan loader warns on stderr when XDG_RUNTIME_DIR is unset; give it one.
+    let runtime = std::env::temp_dir().join("reefscout-test-xdg");
+    std::fs::create_dir_all(&runtime).expect("create XDG_RUNTIME_DIR for tests");
     std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
         .args(args)
         .env("RUST_BACKTRACE", "1")
+        .env("XDG_RUNTIME_DIR", &runtime)
         .output()
         .expect("run the reefscout binary")
 }
