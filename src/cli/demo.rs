@@ -8,6 +8,7 @@ use crate::score::ScoreEngine;
 use crate::sim::curves::RewardCurve;
 use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -41,6 +42,15 @@ pub struct DemoArgs {
     /// What a greedy trial boxed in by visited cells does.
     #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
     pub stuck: StuckRule,
+    /// Context patches sampled per buffer update, K.
+    #[arg(long, default_value_t = 25)]
+    pub k: usize,
+    /// Context buffer capacity, M (a multiple of K).
+    #[arg(long, default_value_t = 200)]
+    pub capacity: usize,
+    /// Target patches an observation needs to update a running buffer, τ.
+    #[arg(long, default_value_t = 5)]
+    pub tau: u32,
     /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
@@ -86,6 +96,11 @@ impl DemoArgs {
         sim.seed = self.seed;
         sim.trials = self.trials;
         sim.stuck = self.stuck;
+        sim.context = ContextParams {
+            k: self.k,
+            capacity: self.capacity,
+            tau: self.tau,
+        };
         sim.validate()?;
         let sites = self
             .sites

@@ -85,7 +85,6 @@ pub fn gemm_nt(a: &[f32], b: &[f32], rows: usize, n: usize, k: usize, c: &mut [f
 impl CpuEngine {
     /// Runs the GEMM for rows `first..first+rows` of one image and calls `visit(r, maxima)`
     /// with each row's per-class cosine-max (0 for an empty class).
-    #[allow(clippy::too_many_arguments)]
     fn row_maxima(
         &self,
         store: &PatchStore,
@@ -121,6 +120,7 @@ impl CpuEngine {
 
     /// Scores rows `first..first+class.len()` of one image into `class`/`score`; returns
     /// how many were re-decided in f64.
+    #[allow(clippy::too_many_arguments)]
     fn score_rows(
         &self,
         store: &PatchStore,

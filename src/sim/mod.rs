@@ -118,7 +118,7 @@ impl SimConfig {
             ));
         }
         self.context.validate()?;
-        if self.context.capacity % self.context.k != 0 {
+        if !self.context.capacity.is_multiple_of(self.context.k) {
             return Err(Error::config(
                 "context capacity",
                 self.context.capacity,
@@ -319,6 +319,13 @@ impl<'a> Experiment<'a> {
             }
         }
         Ok(())
+    }
+
+    /// The observation of `image` with the Fixed buffer (the initial sample alone), as used
+    /// by heatmaps of target and context score per cell.
+    pub fn observe_fixed(&mut self, image: usize) -> Result<Observation> {
+        self.ensure_pairs(&[(0, image as u32)])?;
+        self.observe(&[0], image, false)
     }
 
     /// The exact (f64) class of patch `x` against the target and a buffer of `live`

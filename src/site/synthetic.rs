@@ -118,6 +118,17 @@ const SPECIES_W: f32 = 0.6;
 const STYLE_W: f32 = 0.25;
 /// How much of the local style a colony keeps.
 const COLONY_STYLE: f32 = 0.5;
+/// Exponent of the coverage sharpening `f^γ / (f^γ + (1 − f)^γ)`.
+const COVER_GAMMA: i32 = 3;
+
+fn sharpen(f: f32) -> f32 {
+    let (a, b) = (f.powi(COVER_GAMMA), (1.0 - f).powi(COVER_GAMMA));
+    if a + b > 0.0 {
+        a / (a + b)
+    } else {
+        0.0
+    }
+}
 /// Per raster cell texture, isotropic.
 const TEXTURE_W: f32 = 0.2;
 /// Per image patch view noise, isotropic.
@@ -516,8 +527,11 @@ fn raster(spec: &SyntheticSpec, layout: &Layout, cols: &[Colony], app: &Appearan
                 }
                 cov[c.species] = (cov[c.species] + inside as f32 / 16.0).min(1.0);
             }
-            let total: f32 = cov.iter().sum::<f32>().min(1.0);
-            let scale = if total > 0.0 {
+            // A patch token is dominated by its majority content: the colony's weight is a
+            // sharpened coverage, so a half-covered patch is half colony, a 20% one hardly.
+            let covered: f32 = cov.iter().sum::<f32>().min(1.0);
+            let total = sharpen(covered);
+            let scale = if covered > 0.0 {
                 total / cov.iter().sum::<f32>()
             } else {
                 0.0
