@@ -16,6 +16,7 @@ DEFAULT_SHAPES = [
     {"name": "vits-m25", "images": 4, "side": 37, "dim": 384, "target": 5, "context": 20},
     {"name": "vits-m225", "images": 4, "side": 37, "dim": 384, "target": 25, "context": 200},
     {"name": "vitb-m25", "images": 4, "side": 37, "dim": 768, "target": 5, "context": 20},
+    {"name": "vitb-m200", "images": 4, "side": 37, "dim": 768, "target": 5, "context": 195},
     {"name": "vitb-m225", "images": 4, "side": 37, "dim": 768, "target": 25, "context": 200},
 ]
 

@@ -40,8 +40,8 @@ impl BenchShape {
 }
 
 /// The named shapes: 4 images of 37×37 patches (DINOv2 at 518 px), ViT-S and ViT-B dims,
-/// a fresh buffer (5 + 20) and a full one (25 + 200).
-pub const SHAPES: [BenchShape; 4] = [
+/// a fresh buffer (5 + 20), 200 exemplars (5 + 195) and a full one (25 + 200).
+pub const SHAPES: [BenchShape; 5] = [
     BenchShape {
         name: "vits-m25",
         images: 4,
@@ -65,6 +65,14 @@ pub const SHAPES: [BenchShape; 4] = [
         dim: 768,
         target: 5,
         context: 20,
+    },
+    BenchShape {
+        name: "vitb-m200",
+        images: 4,
+        side: 37,
+        dim: 768,
+        target: 5,
+        context: 195,
     },
     BenchShape {
         name: "vitb-m225",

@@ -135,7 +135,7 @@ impl SimConfig {
 /// Counters of one species' run, reported in `summary.json`.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RunStats {
-    /// Engine calls made after the precompute.
+    /// Engine calls that scored (sample, image) pairs, the Fixed precompute included.
     pub engine_calls: u64,
     /// (sample, image) pairs scored by the engine, precompute included.
     pub pairs_scored: u64,
@@ -427,7 +427,6 @@ pub fn run_species(
     if uses_buffer {
         let all: Vec<(u32, u32)> = (0..images as u32).map(|i| (0, i)).collect();
         exp.ensure_pairs(&all)?;
-        exp.stats.engine_calls = 0;
     }
 
     let mut curves = vec![lawnmower_curve(site, species, total)];

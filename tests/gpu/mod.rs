@@ -801,3 +801,49 @@ fn bench_writes_json_records_for_both_backends() {
     };
     assert!(run(&bad).unwrap_err().to_string().contains("vits-m25"));
 }
+
+/// `class_maxima`: the CPU engine's fused version, the GPU engine (through the trait's
+/// default, one-class jobs at threshold 0) and the f64 reference agree within 1e-4.
+#[test]
+fn class_maxima_equal_reference_on_both_backends() {
+    let mut r = rng(77);
+    let store = store(&mut r, 3, 7, 66);
+    let sets: Vec<ExemplarSet> = [1usize, 25, 0, 9]
+        .iter()
+        .map(|&m| exemplars(&mut r, &store, m, 0.5))
+        .collect();
+    let jobs: Vec<Job> = (0..3)
+        .map(|image| Job {
+            image,
+            classes: sets.iter().skip(image % 2).collect(),
+        })
+        .collect();
+    let gpu = engine();
+    let cpu = CpuEngine::default();
+    let got_cpu = cpu.class_maxima(&store, &jobs).unwrap();
+    let got_gpu = gpu.class_maxima(&store, &jobs).unwrap();
+    let p = store.patches();
+    let mut positive = 0;
+    for (j, job) in jobs.iter().enumerate() {
+        let exact = reference::class_scores(&store, job);
+        assert_eq!(got_cpu[j].len(), job.classes.len() * p);
+        assert_eq!(got_gpu[j].len(), job.classes.len() * p);
+        for c in 0..job.classes.len() {
+            for q in 0..p {
+                let want = exact[q][c].max(0.0);
+                positive += (want > 0.1) as usize;
+                for (name, got) in [("cpu", &got_cpu), ("gpu", &got_gpu)] {
+                    let v = got[j][c * p + q] as f64;
+                    assert!(
+                        (v - want).abs() <= 1e-4,
+                        "{name} job {j} class {c} patch {q}: {v} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        positive > 20,
+        "inputs too weak: {positive} scores above 0.1"
+    );
+}
