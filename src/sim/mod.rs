@@ -22,7 +22,7 @@ use crate::score::{
 };
 use crate::site::{Cell, Site};
 use crate::survey::clicks::{simulate_clicks, ClickParams, Clicks};
-use crate::survey::context::{ContextMode, ContextParams};
+use crate::survey::context::{first_non_target, random_order, ContextMode, ContextParams};
 use crate::survey::policy::{greedy_step, lawnmower, Signal, SignalWeights, StuckRule};
 use crate::survey::segmentation::{HeadParams, SubstrateHead};
 use crate::{Error, Result};
@@ -255,20 +255,9 @@ impl<'a> Experiment<'a> {
     fn sample(&mut self, image: usize, class: &[u8]) -> Result<u32> {
         let p = self.site.store.patches();
         let key = self.key;
-        let order = self.pick_order[image].get_or_insert_with(|| {
-            let mut rng = key.rng("sample-order", image as u64);
-            let mut order: Vec<u32> = (0..p as u32).collect();
-            for i in (1..order.len()).rev() {
-                order.swap(i, rng.random_range(0..=i));
-            }
-            order
-        });
-        let picks: Vec<u32> = order
-            .iter()
-            .copied()
-            .filter(|&q| class[q as usize] != 1)
-            .take(self.cfg.context.k)
-            .collect();
+        let order = self.pick_order[image]
+            .get_or_insert_with(|| random_order(p, &mut key.rng("sample-order", image as u64)));
+        let picks = first_non_target(class, 1, order, self.cfg.context.k);
         if let Some(&id) = self.sample_ids.get(&(image, picks.clone())) {
             return Ok(id);
         }

@@ -143,6 +143,27 @@ impl ContextBuffer {
     }
 }
 
+/// A uniformly random order of the indices `0..n` (Fisher–Yates).
+pub fn random_order<R: Rng>(n: usize, rng: &mut R) -> Vec<u32> {
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.random_range(0..=i));
+    }
+    order
+}
+
+/// The first `k` patches in `order` whose class is not `target_class` (all of them when
+/// fewer exist). With a uniformly random order this is a uniform sample without
+/// replacement of the non-target patches (Eq. 10–11's Sample_K).
+pub fn first_non_target(class: &[u8], target_class: u8, order: &[u32], k: usize) -> Vec<u32> {
+    order
+        .iter()
+        .copied()
+        .filter(|&p| class[p as usize] != target_class)
+        .take(k)
+        .collect()
+}
+
 /// Samples up to `k` distinct patch indices whose class is not `target_class`, uniformly
 /// without replacement (all of them when fewer than `k` exist).
 pub fn sample_non_target<R: Rng>(
@@ -151,14 +172,9 @@ pub fn sample_non_target<R: Rng>(
     k: usize,
     rng: &mut R,
 ) -> Vec<usize> {
-    let mut pool: Vec<usize> = (0..class.len())
-        .filter(|&p| class[p] != target_class)
-        .collect();
-    let k = k.min(pool.len());
-    for i in 0..k {
-        let j = rng.random_range(i..pool.len());
-        pool.swap(i, j);
-    }
-    pool.truncate(k);
-    pool
+    let order = random_order(class.len(), rng);
+    first_non_target(class, target_class, &order, k)
+        .into_iter()
+        .map(|p| p as usize)
+        .collect()
 }
