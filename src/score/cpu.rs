@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use std::cell::RefCell;
 
 /// Rows of one task; large enough that packing the exemplars costs little per GEMM.
-pub const DEFAULT_CHUNK_ROWS: usize = 256;
+pub const DEFAULT_CHUNK_ROWS: usize = 512;
 
 /// The CPU backend. Uses rayon's global pool.
 #[derive(Debug, Clone)]
