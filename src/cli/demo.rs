@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Default greedy trials of the demo (the paper uses 100: pass `--trials 100`).
-pub const DEMO_TRIALS: usize = 20;
+pub const DEMO_TRIALS: usize = 15;
 /// Default embedding dimension of the demo (ViT-S/14).
 pub const DEMO_DIM: usize = 384;
 /// Times at which the table reports the percent sampled.
