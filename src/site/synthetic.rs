@@ -2,8 +2,9 @@
 //!
 //! Two sites follow the paper's account of St. John, USVI:
 //! - `sparse` (like Yawzi Point): a fringing hard-bottom zone along the south side, with a
-//!   sand and seagrass plain to the north; each species clusters in its own part of the
-//!   hard bottom, and the look of the seafloor drifts strongly across the site.
+//!   sand and seagrass plain to the north broken by bare rock; each species clusters in its
+//!   own part of the hard bottom, and the look of the seafloor drifts strongly across the
+//!   site.
 //! - `uniform` (like Tektite): a spur-and-groove mosaic in which every habitat, and so every
 //!   species, recurs in patches over the whole site; the look drifts little.
 //!
@@ -45,6 +46,7 @@ impl SiteKind {
 pub const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];
 
 /// Habitats of the model; the first three are soft bottom, the rest hard substrate.
+/// Rock is hard but favoured by no target, so hard substrate is not the targets' habitat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Habitat {
@@ -54,12 +56,17 @@ pub enum Habitat {
     Pavement = 3,
     Reef = 4,
     Sponge = 5,
+    /// Bare bedrock and boulders: hard substrate that no target species favours.
+    Rock = 6,
 }
-const HABITATS: usize = 6;
+const HABITATS: usize = 7;
 
 impl Habitat {
     pub fn is_hard(self) -> bool {
-        matches!(self, Habitat::Pavement | Habitat::Reef | Habitat::Sponge)
+        matches!(
+            self,
+            Habitat::Pavement | Habitat::Reef | Habitat::Sponge | Habitat::Rock
+        )
     }
     fn from_index(i: usize) -> Habitat {
         [
@@ -69,6 +76,7 @@ impl Habitat {
             Habitat::Pavement,
             Habitat::Reef,
             Habitat::Sponge,
+            Habitat::Rock,
         ][i]
     }
 }
@@ -171,7 +179,7 @@ fn species_models() -> [SpeciesModel; 3] {
             clusters: 14,
             per_cluster: 4.0,
             spread: 0.6,
-            prefers: [0.0, 0.0, 0.05, 1.0, 0.15, 0.7],
+            prefers: [0.0, 0.0, 0.05, 1.0, 0.15, 0.7, 0.0],
         },
         // Orbicella annularis, boulder star coral: reef framework.
         SpeciesModel {
@@ -179,7 +187,7 @@ fn species_models() -> [SpeciesModel; 3] {
             clusters: 12,
             per_cluster: 3.0,
             spread: 0.5,
-            prefers: [0.0, 0.0, 0.0, 0.15, 1.0, 0.2],
+            prefers: [0.0, 0.0, 0.0, 0.15, 1.0, 0.2, 0.0],
         },
         // Antillogorgia, sea plumes: rubble and the edge of the pavement.
         SpeciesModel {
@@ -187,7 +195,7 @@ fn species_models() -> [SpeciesModel; 3] {
             clusters: 16,
             per_cluster: 5.0,
             spread: 0.7,
-            prefers: [0.0, 0.05, 1.0, 0.5, 0.0, 0.3],
+            prefers: [0.0, 0.05, 1.0, 0.5, 0.0, 0.3, 0.0],
         },
     ]
 }
@@ -222,6 +230,11 @@ fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
                     f(&[(4.0, 16.0, 3.0, 1.0), (9.0, 19.0, 2.5, 0.9)]),
                     f(&[(15.5, 16.0, 2.5, 1.0), (19.0, 19.5, 2.0, 0.9)]),
                     f(&[(2.0, 19.0, 2.0, 0.9), (8.0, 14.0, 1.8, 0.8)]),
+                    f(&[
+                        (15.0, 3.5, 2.5, 1.0),
+                        (6.0, 7.5, 2.0, 0.9),
+                        (11.0, 6.0, 2.0, 0.9),
+                    ]),
                 ],
                 style_scale_m: 2.5 * s,
                 style_centres: 24,
@@ -250,6 +263,7 @@ fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
                     bumps(9, (1.2, 2.0)),
                     bumps(9, (1.2, 2.0)),
                     bumps(7, (1.0, 1.5)),
+                    bumps(4, (1.0, 1.6)),
                 ],
                 style_scale_m: 3.5 * s,
                 style_centres: 18,
@@ -352,6 +366,7 @@ fn appearance(dim: usize, style_centres: usize) -> Appearance {
         mix(&[(3, 1.0)]),
         mix(&[(4, 0.9), (3, 0.4)]),
         mix(&[(5, 0.9), (4, 0.35)]),
+        mix(&[(6, 0.9), (3, 0.3)]),
     ];
     let g = HABITATS;
     let species = vec![
