@@ -598,3 +598,70 @@ pub fn hard_substrate_blocks(site: &Site, cfg: &SimConfig) -> Result<Vec<u32>> {
     let head = SubstrateHead::fit(site, &cfg.head, &mut key.rng("fit", 0))?;
     head.block_counts(site, 3)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::score::cpu::CpuEngine;
+    use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
+
+    /// The shared-sample path (max over cached per-sample scores, f64 near boundaries) gives
+    /// the same classes and counts as scoring each image against the whole buffer at once.
+    #[test]
+    fn sample_cache_equals_scoring_the_whole_buffer() {
+        let spec = SyntheticSpec {
+            grid: 12,
+            patch_side: 25,
+            dim: 32,
+            ..SyntheticSpec::new(SiteKind::Sparse)
+        };
+        let site = generate(&spec).unwrap();
+        let engine = CpuEngine::default();
+        let cfg = SimConfig::new(spec.dim);
+        let mut exp = Experiment::new(&site, 0, &engine, &cfg).unwrap();
+        // Samples from a few images, classified against the target alone.
+        let target_only = ScoreParams {
+            sigma: vec![cfg.params.sigma[0]],
+            ..cfg.params.clone()
+        };
+        let mut live = vec![0u32];
+        for image in [3usize, 40, 77, 120] {
+            let job = Job {
+                image,
+                classes: vec![&exp.target],
+            };
+            let class = engine.score(&site.store, &[job], &target_only).unwrap()[0]
+                .class
+                .clone();
+            live.push(exp.sample(image, &class).unwrap());
+        }
+        let images = site.store.images() as u32;
+        let wanted: Vec<(u32, u32)> = live
+            .iter()
+            .flat_map(|&b| (0..images).map(move |i| (b, i)))
+            .collect();
+        exp.ensure_pairs(&wanted).unwrap();
+        let rows: Vec<f32> = live
+            .iter()
+            .flat_map(|&b| exp.samples[b as usize].raw().to_vec())
+            .collect();
+        let buffer = ExemplarSet::new("buffer", rows, spec.dim).unwrap();
+        let (mut targets, mut contexts) = (0, 0);
+        for image in 0..images as usize {
+            let obs = exp.observe(&live, image, false).unwrap();
+            let job = Job {
+                image,
+                classes: vec![&exp.target, &buffer],
+            };
+            let whole = &engine.score(&site.store, &[job], &cfg.params).unwrap()[0];
+            assert_eq!(obs.blocks, whole.block_counts, "image {image}");
+            assert_eq!(obs.target, whole.counts[0], "image {image}");
+            targets += whole.counts[0];
+            contexts += whole.counts[1];
+        }
+        assert!(
+            targets > 0 && contexts > 0,
+            "{targets} target, {contexts} context"
+        );
+    }
+}
