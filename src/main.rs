@@ -5,6 +5,7 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    quiet_vulkan_loader();
     let cli = reefscout::cli::Cli::parse();
     match reefscout::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -13,5 +14,19 @@ fn main() -> ExitCode {
             eprintln!("error: {}", chain.join(": "));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Mesa's Vulkan drivers print "XDG_RUNTIME_DIR is invalid or not set" on stderr while
+/// adapters are enumerated, which reads like an error of ours on headless machines. Where
+/// the variable is unset, point it at a private empty directory; compute needs nothing
+/// there. Runs first, before any thread exists.
+fn quiet_vulkan_loader() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let dir = std::env::temp_dir().join("reefscout-runtime");
+    if std::fs::create_dir_all(&dir).is_ok() {
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
     }
 }
