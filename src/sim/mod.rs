@@ -310,13 +310,6 @@ impl<'a> Experiment<'a> {
         Ok(())
     }
 
-    /// The observation of `image` with the Fixed buffer (the initial sample alone), as used
-    /// by heatmaps of target and context score per cell.
-    pub fn observe_fixed(&mut self, image: usize) -> Result<Observation> {
-        self.ensure_pairs(&[(0, image as u32)])?;
-        self.observe(&[0], image, false)
-    }
-
     /// The exact (f64) class of patch `x` against the target and a buffer of `live`
     /// samples: the context score is the max over the samples.
     fn redecide(&self, live: &[u32], x: &[f32]) -> u8 {
