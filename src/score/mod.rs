@@ -263,8 +263,11 @@ pub fn validate_job_dims(store: &PatchStore, jobs: &[Job<'_>]) -> Result<()> {
 pub fn validate_jobs(store: &PatchStore, jobs: &[Job<'_>], params: &ScoreParams) -> Result<usize> {
     let mut side = grid_side("store", store.patches())?;
     validate_job_dims(store, jobs)?;
-    for job in jobs {
-        side = params.validate(store.patches(), job.classes.len())?;
+    let mut class_counts: Vec<usize> = jobs.iter().map(|job| job.classes.len()).collect();
+    class_counts.sort_unstable();
+    class_counts.dedup();
+    for classes in class_counts {
+        side = params.validate(store.patches(), classes)?;
     }
     Ok(side)
 }

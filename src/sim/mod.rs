@@ -17,8 +17,8 @@ pub mod curves;
 pub mod seeds;
 
 use crate::score::{
-    block_of_patch, count_classes, decide, decide_exact, exact_class_scores, redecide, ExemplarSet,
-    Job, ScoreEngine, ScoreParams,
+    block_of_patch, count_classes, decide, decide_exact, exact_class_scores, ExemplarSet, Job,
+    ScoreEngine, ScoreParams,
 };
 use crate::site::{Cell, Site};
 use crate::survey::clicks::{simulate_clicks, ClickParams, Clicks};
@@ -233,18 +233,7 @@ impl<'a> Experiment<'a> {
             stats: RunStats::default(),
         };
         let image = exp.clicks.image;
-        let sigma = [cfg.params.sigma[0]];
-        let class: Vec<u8> = (0..store.patches())
-            .map(|p| {
-                let s = exp.target_scores[image * store.patches() + p];
-                let d = decide(&[s], &sigma, cfg.params.epsilon);
-                if d.near {
-                    redecide(store.patch(image, p), &[&exp.target], &sigma).0
-                } else {
-                    d.class
-                }
-            })
-            .collect();
+        let class = exp.classify(&[], image);
         let initial = exp.sample(image, &class)?;
         debug_assert_eq!(initial, 0);
         Ok(exp)
@@ -320,9 +309,9 @@ impl<'a> Experiment<'a> {
         decide_exact(&[scores[0], context], &self.cfg.params.sigma).0
     }
 
-    /// Classes and counts of `image` for a buffer holding `live` samples; all their pair
-    /// scores must be cached. With `running`, also the sample to push when Φ_target ≥ τ.
-    fn observe(&mut self, live: &[u32], image: usize, running: bool) -> Result<Observation> {
+    /// The class of every patch of `image` for a buffer holding `live` samples (none: the
+    /// target alone); all their pair scores must be cached.
+    fn classify(&mut self, live: &[u32], image: usize) -> Vec<u8> {
         let store = &self.site.store;
         let p = store.patches();
         let params = &self.cfg.params;
@@ -342,6 +331,13 @@ impl<'a> Experiment<'a> {
                 d.class
             };
         }
+        class
+    }
+
+    /// Classes and counts of `image` for a buffer holding `live` samples; all their pair
+    /// scores must be cached. With `running`, also the sample to push when Φ_target ≥ τ.
+    fn observe(&mut self, live: &[u32], image: usize, running: bool) -> Result<Observation> {
+        let class = self.classify(live, image);
         let (counts, blocks) = count_classes(&class, &self.block_of, 2, 3);
         self.stats.observations += 1;
         let push = if running && counts[0] >= self.cfg.context.tau {
