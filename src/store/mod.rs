@@ -6,6 +6,7 @@
 
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 static NEXT_STORE_ID: AtomicU64 = AtomicU64::new(1);
 
@@ -16,8 +17,31 @@ pub struct PatchStore {
     images: usize,
     patches: usize,
     dim: usize,
-    data: Vec<f32>,
+    data: Backing,
     inv_norms: Vec<f32>,
+}
+
+/// Where the f32 values live: owned, or borrowed from a memory-mapped f32 store file.
+#[derive(Debug)]
+enum Backing {
+    Owned(Vec<f32>),
+    Mapped {
+        map: Arc<memmap2::Mmap>,
+        offset: usize,
+        len: usize,
+    },
+}
+
+impl Backing {
+    fn as_slice(&self) -> &[f32] {
+        match self {
+            Backing::Owned(v) => v,
+            // Alignment and bounds were checked in `PatchStore::mapped`.
+            Backing::Mapped { map, offset, len } => {
+                bytemuck::cast_slice(&map[*offset..*offset + *len * 4])
+            }
+        }
+    }
 }
 
 impl PatchStore {
@@ -30,24 +54,72 @@ impl PatchStore {
         patches: usize,
         dim: usize,
     ) -> Result<Self> {
+        Self::validated(what, Backing::Owned(data), images, patches, dim)
+    }
+
+    /// Borrows `[images, patches, dim]` little-endian f32 values at byte `offset` of a
+    /// memory-mapped file, without copying them. Falls back to a copy where the offset is not
+    /// 4-byte aligned.
+    pub fn mapped(
+        what: &str,
+        map: Arc<memmap2::Mmap>,
+        offset: usize,
+        images: usize,
+        patches: usize,
+        dim: usize,
+    ) -> Result<Self> {
+        let len = images * patches * dim;
+        let end = offset.checked_add(len * 4).filter(|&e| e <= map.len());
+        if end.is_none() {
+            return Err(Error::input(
+                what,
+                format!(
+                    "shape [{images}, {patches}, {dim}] needs {} bytes at offset {offset}; the file has {}",
+                    len * 4,
+                    map.len()
+                ),
+            ));
+        }
+        let backing = if cfg!(target_endian = "little") && (map.as_ptr() as usize + offset) % 4 == 0
+        {
+            Backing::Mapped { map, offset, len }
+        } else {
+            Backing::Owned(
+                map[offset..offset + len * 4]
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect(),
+            )
+        };
+        Self::validated(what, backing, images, patches, dim)
+    }
+
+    fn validated(
+        what: &str,
+        data: Backing,
+        images: usize,
+        patches: usize,
+        dim: usize,
+    ) -> Result<Self> {
         if images == 0 || patches == 0 || dim == 0 {
             return Err(Error::input(
                 what,
                 format!("shape [{images}, {patches}, {dim}] has an empty axis"),
             ));
         }
-        if data.len() != images * patches * dim {
+        let values = data.as_slice();
+        if values.len() != images * patches * dim {
             return Err(Error::input(
                 what,
                 format!(
                     "holds {} values, shape [{images}, {patches}, {dim}] needs {}",
-                    data.len(),
+                    values.len(),
                     images * patches * dim
                 ),
             ));
         }
-        check_finite(what, &data, patches * dim, "image", Some(dim))?;
-        let inv_norms = data.chunks_exact(dim).map(inverse_norm).collect();
+        check_finite(what, values, patches * dim, "image", Some(dim))?;
+        let inv_norms = values.chunks_exact(dim).map(inverse_norm).collect();
         Ok(Self {
             id: NEXT_STORE_ID.fetch_add(1, Ordering::Relaxed),
             images,
@@ -73,17 +145,21 @@ impl PatchStore {
     }
     /// All embeddings, row-major `[images, patches, dim]`.
     pub fn data(&self) -> &[f32] {
-        &self.data
+        self.data.as_slice()
+    }
+    /// Whether the values are borrowed from a memory-mapped file rather than owned.
+    pub fn is_mapped(&self) -> bool {
+        matches!(self.data, Backing::Mapped { .. })
     }
     /// The `[patches, dim]` block of one image.
     pub fn image(&self, image: usize) -> &[f32] {
         let n = self.patches * self.dim;
-        &self.data[image * n..(image + 1) * n]
+        &self.data()[image * n..(image + 1) * n]
     }
     /// One patch's embedding.
     pub fn patch(&self, image: usize, patch: usize) -> &[f32] {
         let start = (image * self.patches + patch) * self.dim;
-        &self.data[start..start + self.dim]
+        &self.data()[start..start + self.dim]
     }
     /// `1/‖x‖` per patch of one image, 0 for a zero vector.
     pub fn inv_norms(&self, image: usize) -> &[f32] {
