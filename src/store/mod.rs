@@ -80,7 +80,8 @@ impl PatchStore {
                 ),
             ));
         }
-        let backing = if cfg!(target_endian = "little") && (map.as_ptr() as usize + offset) % 4 == 0
+        let backing = if cfg!(target_endian = "little")
+            && (map.as_ptr() as usize + offset).is_multiple_of(4)
         {
             Backing::Mapped { map, offset, len }
         } else {
