@@ -1,6 +1,7 @@
 //! `reefscout demo`: the embedded default end to end. Generates both synthetic sites, runs
 //! every species and policy, prints the reward table, and writes `curves.csv`,
-//! `summary.json` and one PNG per site and species into `--out`.
+//! `summary.json`, and per site and species a reward plot, a per-cell heatmap and the
+//! context-vs-target scatter into `--out`.
 
 use crate::report::{self, write_atomic};
 use crate::score::backend::{make_engine, BackendChoice};
@@ -187,12 +188,17 @@ fn at(curve: &RewardCurve, time: usize) -> f64 {
 
 /// `summary.json`: the configuration, each experiment's clicks and counters, and each
 /// curve's mean and std at the table's times.
-pub fn summary_json(cfg: &DemoConfig, out: &DemoOutput) -> serde_json::Value {
+pub fn summary_json(
+    cfg: &DemoConfig,
+    out: &DemoOutput,
+    fits: &[Option<report::heatmap::Fit>],
+) -> serde_json::Value {
     let sim = &cfg.sim;
     let runs: Vec<serde_json::Value> = out
         .runs
         .iter()
-        .map(|run| {
+        .zip(fits.iter().chain(std::iter::repeat(&None)))
+        .map(|(run, fit)| {
             let curves: Vec<serde_json::Value> = run
                 .curves
                 .iter()
@@ -213,7 +219,8 @@ pub fn summary_json(cfg: &DemoConfig, out: &DemoOutput) -> serde_json::Value {
                 .collect();
             serde_json::json!({
                 "site": run.site, "species": run.species, "clicks": run.clicks,
-                "stats": run.stats, "curves": curves
+                "stats": run.stats, "curves": curves,
+                "monotonicity": fit,
             })
         })
         .collect();
@@ -246,12 +253,20 @@ pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::R
         &dir.join("curves.csv"),
         report::csv::curves_csv(&curves).as_bytes(),
     )?;
+    let mut fits = Vec::new();
     for run in &out.runs {
         let title = format!("{} site: {}", run.site, run.species);
         let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
         report::plot::write_reward_plot(&path, &run.curves, &title)?;
+        let grid = cfg
+            .sites
+            .iter()
+            .find(|s| s.kind.name() == run.site)
+            .map_or((0, 0), |s| (s.grid, s.grid));
+        fits.push(report::heatmap::write_cell_figures(dir, run, grid, None)?);
     }
-    let json = serde_json::to_string_pretty(&summary_json(cfg, out)).expect("JSON of plain values");
+    let json =
+        serde_json::to_string_pretty(&summary_json(cfg, out, &fits)).expect("JSON of plain values");
     write_atomic(&dir.join("summary.json"), json.as_bytes())
 }
 

@@ -24,10 +24,10 @@ pub const HEIGHT: u32 = 600;
 
 /// The embedded font, registered with plotters under the family name [`FONT_FAMILY`].
 static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
 
 /// Registers the embedded font once per process.
-fn ensure_font() -> crate::Result<()> {
+pub(crate) fn ensure_font() -> crate::Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED
         .get_or_init(|| register_font(FONT_FAMILY, FontStyle::Normal, DEJAVU_SANS).is_ok());

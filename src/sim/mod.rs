@@ -82,6 +82,9 @@ pub struct SimConfig {
     pub head: HeadParams,
     /// The greedy configurations to run (default [`PolicySpec::all`]).
     pub policies: Vec<PolicySpec>,
+    /// The operator's clicks for the species being run; `None` simulates them from ground
+    /// truth (default).
+    pub given_clicks: Option<Clicks>,
 }
 
 impl SimConfig {
@@ -96,6 +99,7 @@ impl SimConfig {
             stuck: StuckRule::RandomStep,
             head: HeadParams::default(),
             policies: PolicySpec::all(),
+            given_clicks: None,
         }
     }
 
@@ -157,8 +161,24 @@ pub struct SpeciesRun {
     pub site: String,
     pub species: String,
     pub clicks: Clicks,
+    /// Patches of the clicked image in the initial (and Fixed) context buffer.
+    pub context_sample: Vec<u32>,
     pub curves: Vec<RewardCurve>,
     pub stats: RunStats,
+    pub maps: CellMaps,
+}
+
+/// What the Fixed buffer sees of each cell: the target and context patch counts of the
+/// centre sub-block of the cell's candidate image (the part of it that covers the cell).
+/// These are the paper's per-cell heatmaps and the monotonicity scatter's inputs.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CellMaps {
+    pub target: Vec<u32>,
+    pub context: Vec<u32>,
+    /// Ground-truth area of the species per cell.
+    pub gt: Vec<f64>,
+    /// A cell whose candidate is the clicked target image.
+    pub clicked_cell: Option<usize>,
 }
 
 /// What a planner reads from one observation.
@@ -188,6 +208,8 @@ pub struct Experiment<'a> {
     pair_scores: HashMap<(u32, u32), Arc<[f32]>>,
     pick_order: Vec<Option<Vec<u32>>>,
     block_of: Vec<u32>,
+    /// The patches of the initial sample (sample 0), in the clicked image.
+    initial_picks: Vec<u32>,
     pub stats: RunStats,
 }
 
@@ -203,7 +225,10 @@ impl<'a> Experiment<'a> {
         cfg.validate()?;
         let store = &site.store;
         let key = seeds::Key::new(cfg.seed, &site.name, &site.species[species]);
-        let clicks = simulate_clicks(site, species, &cfg.clicks, &mut key.rng("clicks", 0))?;
+        let clicks = match &cfg.given_clicks {
+            Some(given) => check_clicks(site, given)?,
+            None => simulate_clicks(site, species, &cfg.clicks, &mut key.rng("clicks", 0))?,
+        };
         let target = ExemplarSet::from_rows(
             "target exemplars",
             clicks.patches.iter().map(|&p| store.patch(clicks.image, p)),
@@ -230,12 +255,19 @@ impl<'a> Experiment<'a> {
             pair_scores: HashMap::new(),
             pick_order: vec![None; store.images()],
             block_of: block_of_patch(side, 3),
+            initial_picks: Vec::new(),
             stats: RunStats::default(),
         };
         let image = exp.clicks.image;
         let class = exp.classify(&[], image);
         let initial = exp.sample(image, &class)?;
         debug_assert_eq!(initial, 0);
+        exp.initial_picks = exp
+            .sample_ids
+            .iter()
+            .find(|(_, &id)| id == initial)
+            .map(|((_, picks), _)| picks.clone())
+            .unwrap_or_default();
         Ok(exp)
     }
 
@@ -351,6 +383,27 @@ impl<'a> Experiment<'a> {
             push,
         })
     }
+}
+
+/// Refuses clicks that name an image or patch the site does not have, or no patch at all.
+fn check_clicks(site: &Site, clicks: &Clicks) -> Result<Clicks> {
+    let (images, patches) = (site.store.images(), site.store.patches());
+    if clicks.image >= images {
+        return Err(Error::input(
+            "exemplar clicks",
+            format!("name image {} of {images}", clicks.image),
+        ));
+    }
+    if clicks.patches.is_empty() {
+        return Err(Error::input("exemplar clicks", "select no patch"));
+    }
+    if let Some(p) = clicks.patches.iter().find(|&&p| p >= patches) {
+        return Err(Error::input(
+            "exemplar clicks",
+            format!("name patch {p}; images have {patches}"),
+        ));
+    }
+    Ok(clicks.clone())
 }
 
 /// One greedy trial's state.
@@ -533,12 +586,33 @@ pub fn run_species(
             trials: runs.len(),
         });
     }
+    // The per-cell maps under the Fixed buffer.
+    let all: Vec<(u32, u32)> = (0..images as u32).map(|i| (0, i)).collect();
+    exp.ensure_pairs(&all)?;
+    let mut maps = CellMaps::default();
+    for cell in 0..cells {
+        let image = site.candidate[cell];
+        let obs = match &fixed[image] {
+            Some(o) => o.clone(),
+            None => {
+                let o = Arc::new(exp.observe(&[0], image, false)?);
+                fixed[image] = Some(o.clone());
+                o
+            }
+        };
+        maps.target.push(obs.blocks[4 * 2]);
+        maps.context.push(obs.blocks[4 * 2 + 1]);
+        maps.gt.push(site.gt(cell, species));
+    }
+    maps.clicked_cell = (0..cells).find(|&c| site.candidate[c] == exp.clicks.image);
     Ok(SpeciesRun {
         site: site.name.clone(),
         species: site.species[species].clone(),
         clicks: exp.clicks.clone(),
+        context_sample: exp.initial_picks.clone(),
         curves,
         stats: exp.stats.clone(),
+        maps,
     })
 }
 

@@ -166,10 +166,23 @@ fn demo_writes_summary_json_and_pngs() {
         assert_eq!(run["species"], species);
         assert_eq!(run["curves"].as_array().map(Vec::len), Some(CONFIGS.len()));
     }
-    for species in SPECIES {
-        let png = read(&out.join(format!("reward_sparse_{species}.png")));
-        assert!(png.len() > 1000, "{species}: PNG of {} bytes", png.len());
-        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{species}: not a PNG");
+    for (run, species) in runs.iter().zip(SPECIES) {
+        for kind in ["reward", "heatmap", "scatter"] {
+            let png = read(&out.join(format!("{kind}_sparse_{species}.png")));
+            assert!(
+                png.len() > 1000,
+                "{kind} {species}: PNG of {} bytes",
+                png.len()
+            );
+            assert_eq!(
+                &png[..8],
+                b"\x89PNG\r\n\x1a\n",
+                "{kind} {species}: not a PNG"
+            );
+        }
+        let fit = &run["monotonicity"];
+        assert!(fit["slope"].is_number(), "{species}: {fit}");
+        assert_eq!(fit["n"], 12 * 12, "{species}: one point per cell");
     }
     // No temp files are left behind by the atomic writes.
     let names: Vec<String> = std::fs::read_dir(out)

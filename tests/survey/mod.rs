@@ -309,3 +309,90 @@ fn capacity_zero_buffer_stays_empty() {
     assert_eq!(buf.len(), 0);
     assert!(buf.exemplars().is_empty());
 }
+
+/// The per-cell maps are the exact (f64 reference) target and context counts of each cell's
+/// candidate image's centre sub-block, against the clicked target and the Fixed buffer.
+#[test]
+fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
+    use reefscout::score::{reference, ExemplarSet, Job};
+    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
+    let site = small_site();
+    let mut cfg = SimConfig::new(site.store.dim());
+    cfg.trials = 2;
+    cfg.context.k = 10;
+    cfg.context.capacity = 20;
+    let hard = hard_substrate_blocks(site, &cfg).unwrap();
+    let engine = reefscout::score::cpu::CpuEngine::default();
+    for species in 0..site.species.len() {
+        let run = run_species(site, species, &hard, &engine, &cfg, &|_| {}).unwrap();
+        let store = &site.store;
+        let rows = |img: usize, ps: &[usize]| -> Vec<Vec<f32>> {
+            ps.iter().map(|&p| store.patch(img, p).to_vec()).collect()
+        };
+        let target_rows = rows(run.clicks.image, &run.clicks.patches);
+        let sample: Vec<usize> = run.context_sample.iter().map(|&p| p as usize).collect();
+        assert_eq!(
+            sample.len(),
+            cfg.context.k,
+            "{species}: sample of K patches"
+        );
+        let context_rows = rows(run.clicks.image, &sample);
+        let set = |r: &[Vec<f32>]| {
+            ExemplarSet::from_rows("test", r.iter().map(|v| v.as_slice()), store.dim()).unwrap()
+        };
+        let (target, context) = (set(&target_rows), set(&context_rows));
+        let cells = site.grid.cells();
+        assert_eq!(run.maps.target.len(), cells);
+        let mut nonzero = 0;
+        for cell in 0..cells {
+            let job = Job {
+                image: site.candidate[cell],
+                classes: vec![&target, &context],
+            };
+            let exact = reference::score(store, &[job], &cfg.params).unwrap();
+            let centre = &exact[0].block_counts[4 * 2..4 * 2 + 2];
+            assert_eq!(
+                [run.maps.target[cell], run.maps.context[cell]],
+                [centre[0], centre[1]],
+                "species {species} cell {cell}"
+            );
+            assert_eq!(run.maps.gt[cell], site.gt(cell, species));
+            nonzero += usize::from(centre[1] > 0);
+        }
+        assert!(nonzero > 0, "{species}: the context map is all zero");
+        let clicked = run
+            .maps
+            .clicked_cell
+            .expect("the clicked image is some cell's candidate");
+        assert_eq!(site.candidate[clicked], run.clicks.image);
+    }
+}
+
+/// Given clicks replace the simulated ones; clicks naming a missing patch are refused.
+#[test]
+fn given_clicks_are_used_and_checked() {
+    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
+    use reefscout::survey::clicks::Clicks;
+    let site = small_site();
+    let mut cfg = SimConfig::new(site.store.dim());
+    cfg.trials = 1;
+    cfg.context.k = 10;
+    cfg.context.capacity = 20;
+    let hard = hard_substrate_blocks(site, &cfg).unwrap();
+    let engine = reefscout::score::cpu::CpuEngine::default();
+    let given = Clicks {
+        image: 5,
+        patches: vec![0, 40, 80],
+    };
+    cfg.given_clicks = Some(given.clone());
+    let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
+    assert_eq!(run.clicks, given);
+    cfg.given_clicks = Some(Clicks {
+        image: 5,
+        patches: vec![81],
+    });
+    let err = run_species(site, 0, &hard, &engine, &cfg, &|_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("patch 81") && err.contains("81"), "{err}");
+}
