@@ -1,8 +1,13 @@
-//! Per-cell figures of one site and species, as in the paper: heatmaps of the ground truth,
-//! the target score and the environment-context score per cell (beside an orthomosaic
+//! Per-cell figures of one site and species, as in the paper: heatmaps of the ground truth
+//! and of the target and environment-context detections per cell (beside an orthomosaic
 //! thumbnail where the site has one), and the monotonicity scatter of the normalised context
 //! score against the normalised target score with its least-squares slope. They show *why* a
 //! policy moves the way it does: whether the context signal points toward the target.
+//!
+//! The heatmaps show detections (patch counts after the argmax), which is what the planner
+//! follows. The scatter uses the detection *scores* (mean thresholded cosine-max over the
+//! cell, before the argmax): after the argmax, a patch taken by the target cannot count as
+//! context, which would make the counts anti-correlated wherever the target is dense.
 
 use std::path::Path;
 
@@ -296,8 +301,8 @@ pub fn scatter_png(
             .map_err(render_error)?;
         chart
             .configure_mesh()
-            .x_desc("target score per cell (normalised)")
-            .y_desc("context score per cell (normalised)")
+            .x_desc("target detection score per cell (normalised)")
+            .y_desc("context detection score per cell (normalised)")
             .axis_desc_style((FONT_FAMILY, 16))
             .label_style((FONT_FAMILY, 13))
             .max_light_lines(1)
@@ -331,6 +336,8 @@ pub fn write_cell_figures(
     let maps = &run.maps;
     let target: Vec<f64> = maps.target.iter().map(|&v| v as f64).collect();
     let context: Vec<f64> = maps.context.iter().map(|&v| v as f64).collect();
+    let target_score = &maps.target_score;
+    let context_score = &maps.context_score;
     let title = format!("{} site: {}", run.site, run.species);
     let fig = CellFigure {
         title: &title,
@@ -344,12 +351,12 @@ pub fn write_cell_figures(
                 values: &maps.gt,
             },
             Layer {
-                name: "target",
+                name: "target detections",
                 unit: "patches",
                 values: &target,
             },
             Layer {
-                name: "context (fixed)",
+                name: "EC detections",
                 unit: "patches",
                 values: &context,
             },
@@ -361,7 +368,7 @@ pub fn write_cell_figures(
         &dir.join(format!("heatmap_{stem}.png")),
         &heatmap_png(&fig)?,
     )?;
-    let (png, fit) = scatter_png(&title, &target, &context)?;
+    let (png, fit) = scatter_png(&title, target_score, context_score)?;
     super::write_atomic(&dir.join(format!("scatter_{stem}.png")), &png)?;
     Ok(fit)
 }

@@ -168,13 +168,17 @@ pub struct SpeciesRun {
     pub maps: CellMaps,
 }
 
-/// What the Fixed buffer sees of each cell: the target and context patch counts of the
-/// centre sub-block of the cell's candidate image (the part of it that covers the cell).
-/// These are the paper's per-cell heatmaps and the monotonicity scatter's inputs.
+/// What the Fixed buffer sees of each cell, from the centre sub-block of the cell's
+/// candidate image (the part of it that covers the cell): the target and context detections
+/// (patch counts after the argmax, what the planner follows) and the detection scores (the
+/// mean thresholded cosine-max S̃ of each class, before the argmax, so a patch can score
+/// for both). These feed the paper's per-cell heatmaps and its monotonicity scatter.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct CellMaps {
     pub target: Vec<u32>,
     pub context: Vec<u32>,
+    pub target_score: Vec<f64>,
+    pub context_score: Vec<f64>,
     /// Ground-truth area of the species per cell.
     pub gt: Vec<f64>,
     /// A cell whose candidate is the clicked target image.
@@ -364,6 +368,24 @@ impl<'a> Experiment<'a> {
             };
         }
         class
+    }
+
+    /// Mean thresholded target and Fixed-context scores over the centre sub-block of `image`;
+    /// the pair scores of sample 0 must be cached.
+    fn centre_scores(&self, image: usize) -> (f64, f64) {
+        let p = self.site.store.patches();
+        let sigma = &self.cfg.params.sigma;
+        let st = &self.target_scores[image * p..(image + 1) * p];
+        let sc = &self.pair_scores[&(0, image as u32)];
+        let kept = |v: f32, s: f32| if v >= s { v as f64 } else { 0.0 };
+        let (mut t, mut c, mut n) = (0.0, 0.0, 0usize);
+        for q in (0..p).filter(|&q| self.block_of[q] == 4) {
+            t += kept(st[q], sigma[0]);
+            c += kept(sc[q], sigma[1]);
+            n += 1;
+        }
+        let n = n.max(1) as f64;
+        (t / n, c / n)
     }
 
     /// Classes and counts of `image` for a buffer holding `live` samples; all their pair
@@ -603,6 +625,9 @@ pub fn run_species(
         maps.target.push(obs.blocks[4 * 2]);
         maps.context.push(obs.blocks[4 * 2 + 1]);
         maps.gt.push(site.gt(cell, species));
+        let (st, sc) = exp.centre_scores(image);
+        maps.target_score.push(st);
+        maps.context_score.push(sc);
     }
     maps.clicked_cell = (0..cells).find(|&c| site.candidate[c] == exp.clicks.image);
     Ok(SpeciesRun {

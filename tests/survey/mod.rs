@@ -357,6 +357,32 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
                 "species {species} cell {cell}"
             );
             assert_eq!(run.maps.gt[cell], site.gt(cell, species));
+            // Detection scores: mean thresholded cosine-max over the centre block.
+            let job = Job {
+                image: site.candidate[cell],
+                classes: vec![&target, &context],
+            };
+            let side = (store.patches() as f64).sqrt() as usize;
+            let block = reefscout::score::block_of_patch(side, 3);
+            let scores = reference::class_scores(store, &job);
+            let mut sums = [0.0f64; 2];
+            let mut n = 0.0;
+            for (_, s) in scores.iter().enumerate().filter(|(q, _)| block[*q] == 4) {
+                for c in 0..2 {
+                    let sigma = cfg.params.sigma[c] as f64;
+                    sums[c] += if s[c] >= sigma { s[c] } else { 0.0 };
+                }
+                n += 1.0;
+            }
+            let got = [run.maps.target_score[cell], run.maps.context_score[cell]];
+            for c in 0..2 {
+                assert!(
+                    (got[c] - sums[c] / n).abs() < 1e-4,
+                    "species {species} cell {cell} class {c}: {} vs {}",
+                    got[c],
+                    sums[c] / n
+                );
+            }
             nonzero += usize::from(centre[1] > 0);
         }
         assert!(nonzero > 0, "{species}: the context map is all zero");
