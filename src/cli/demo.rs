@@ -186,6 +186,35 @@ fn at(curve: &RewardCurve, time: usize) -> f64 {
     curve.mean_pct[time.min(curve.mean_pct.len() - 1)]
 }
 
+/// One run's part of `summary.json`: its clicks, counters, monotonicity fit, and each
+/// curve's mean and std at the table's times.
+pub fn run_json(run: &SpeciesRun, fit: Option<report::heatmap::Fit>) -> serde_json::Value {
+    let curves: Vec<serde_json::Value> = run
+        .curves
+        .iter()
+        .map(|c| {
+            let times: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
+                .iter()
+                .map(|&t| {
+                    (
+                        format!("t{t}"),
+                        serde_json::json!({"mean_pct": at(c, t), "std_pct": c.std_pct[t]}),
+                    )
+                })
+                .collect();
+            serde_json::json!({
+                "policy": c.policy, "context": c.context, "trials": c.trials, "at": times
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "site": run.site, "species": run.species, "clicks": run.clicks,
+        "context_sample": run.context_sample,
+        "stats": run.stats, "curves": curves,
+        "monotonicity": fit,
+    })
+}
+
 /// `summary.json`: the configuration, each experiment's clicks and counters, and each
 /// curve's mean and std at the table's times.
 pub fn summary_json(
@@ -198,31 +227,7 @@ pub fn summary_json(
         .runs
         .iter()
         .zip(fits.iter().chain(std::iter::repeat(&None)))
-        .map(|(run, fit)| {
-            let curves: Vec<serde_json::Value> = run
-                .curves
-                .iter()
-                .map(|c| {
-                    let times: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
-                        .iter()
-                        .map(|&t| {
-                            (
-                                format!("t{t}"),
-                                serde_json::json!({"mean_pct": at(c, t), "std_pct": c.std_pct[t]}),
-                            )
-                        })
-                        .collect();
-                    serde_json::json!({
-                        "policy": c.policy, "context": c.context, "trials": c.trials, "at": times
-                    })
-                })
-                .collect();
-            serde_json::json!({
-                "site": run.site, "species": run.species, "clicks": run.clicks,
-                "stats": run.stats, "curves": curves,
-                "monotonicity": fit,
-            })
-        })
+        .map(|(run, fit)| run_json(run, *fit))
         .collect();
     serde_json::json!({
         "reefscout": env!("CARGO_PKG_VERSION"),
