@@ -60,6 +60,8 @@ pub enum Habitat {
     Rock = 6,
 }
 const HABITATS: usize = 7;
+/// How many habitats the model has (the length of [`Habitat::ALL`]).
+pub(crate) const HABITAT_COUNT: usize = HABITATS;
 
 impl Habitat {
     pub fn is_hard(self) -> bool {
@@ -68,16 +70,29 @@ impl Habitat {
             Habitat::Pavement | Habitat::Reef | Habitat::Sponge | Habitat::Rock
         )
     }
+    /// Every habitat, in index order.
+    pub const ALL: [Habitat; HABITATS] = [
+        Habitat::Sand,
+        Habitat::Seagrass,
+        Habitat::Rubble,
+        Habitat::Pavement,
+        Habitat::Reef,
+        Habitat::Sponge,
+        Habitat::Rock,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Habitat::Sand => "sand",
+            Habitat::Seagrass => "seagrass",
+            Habitat::Rubble => "rubble",
+            Habitat::Pavement => "pavement",
+            Habitat::Reef => "reef",
+            Habitat::Sponge => "sponge",
+            Habitat::Rock => "rock",
+        }
+    }
     fn from_index(i: usize) -> Habitat {
-        [
-            Habitat::Sand,
-            Habitat::Seagrass,
-            Habitat::Rubble,
-            Habitat::Pavement,
-            Habitat::Reef,
-            Habitat::Sponge,
-            Habitat::Rock,
-        ][i]
+        Self::ALL[i]
     }
 }
 
@@ -390,13 +405,48 @@ fn appearance(dim: usize, style_centres: usize) -> Appearance {
     }
 }
 
-/// A colony disc of one species.
+/// A colony disc of one species (metres, x east, y south from the site's north-west corner).
 #[derive(Debug, Clone, Copy)]
-struct Colony {
-    x: f64,
-    y: f64,
-    r: f64,
-    species: usize,
+pub(crate) struct Colony {
+    pub(crate) x: f64,
+    pub(crate) y: f64,
+    pub(crate) r: f64,
+    /// Index into [`SPECIES`].
+    pub(crate) species: usize,
+}
+
+/// What a synthetic site is laid out from, before any embedding: its habitat fields and
+/// its colony discs. [`generate`] builds embeddings from it and the renderer
+/// (`site::render`) draws imagery from it, so both follow one layout.
+pub(crate) struct GroundPlan {
+    layout: Layout,
+    colonies: Vec<Colony>,
+}
+
+impl GroundPlan {
+    /// The plan of `spec`'s site; depends on its kind, seed and side only.
+    pub(crate) fn new(spec: &SyntheticSpec) -> GroundPlan {
+        let mut rng = stream(spec.seed, 0, spec.kind as u64);
+        let layout = layout(spec.kind, &mut rng, spec.site_m);
+        let colonies = colonies(&layout, spec, &mut rng);
+        GroundPlan { layout, colonies }
+    }
+    /// Per habitat, the score whose softmax is the habitat mixture at (x, y): a habitat's
+    /// log-share up to a constant shared by all habitats.
+    pub(crate) fn habitat_logits(&self, x: f64, y: f64) -> [f64; HABITATS] {
+        let mut c = [0.0; HABITATS];
+        for (h, f) in self.layout.habitat.iter().enumerate() {
+            c[h] = COMPOSITION_BETA * f.at(x, y);
+        }
+        c
+    }
+    /// Length scale (m) over which the site's look drifts.
+    pub(crate) fn style_scale_m(&self) -> f64 {
+        self.layout.style_scale_m
+    }
+    pub(crate) fn colonies(&self) -> &[Colony] {
+        &self.colonies
+    }
 }
 
 fn colonies(layout: &Layout, spec: &SyntheticSpec, rng: &mut ChaCha8Rng) -> Vec<Colony> {
@@ -607,11 +657,10 @@ pub fn generate(spec: &SyntheticSpec) -> Result<Site> {
     if !(spec.site_m.is_finite() && spec.site_m > 0.0) {
         return Err(Error::config("site_m", spec.site_m, "must be > 0"));
     }
-    let mut rng = stream(spec.seed, 0, spec.kind as u64);
-    let lay = layout(spec.kind, &mut rng, spec.site_m);
-    let cols = colonies(&lay, spec, &mut rng);
+    let plan = GroundPlan::new(spec);
+    let (lay, cols) = (&plan.layout, &plan.colonies);
     let app = appearance(spec.dim, lay.style_centres);
-    let ras = raster(spec, &lay, &cols, &app);
+    let ras = raster(spec, lay, cols, &app);
 
     let grid = Grid {
         rows: spec.grid,
