@@ -4,6 +4,8 @@
 pub mod bench;
 pub mod demo;
 pub mod score;
+pub mod site;
+pub mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -24,6 +26,10 @@ pub enum Command {
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
     Bench(bench::BenchArgs),
+    /// Work with site directories (site.toml, cameras.csv, labels, images).
+    Site(site::SiteArgs),
+    /// Render a synthetic site as a site directory of imagery.
+    Synth(synth::SynthArgs),
 }
 
 /// Runs a parsed command line.
@@ -32,5 +38,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Site(args) => site::run(&args),
+        Command::Synth(args) => synth::run(&args),
     }
 }

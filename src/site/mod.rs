@@ -2,9 +2,12 @@
 //! candidate image, and the ground truth the rewards are scored against.
 //!
 //! Everything downstream (scoring, planning, rewards) reads a [`Site`], whether it came from
-//! the synthetic reef ([`synthetic`]) or, later, from real imagery.
+//! the synthetic reef ([`synthetic`]) or from a site directory of imagery ([`manifest`]);
+//! [`render`] draws the synthetic reef as such a directory.
 
 pub mod grid;
+pub mod manifest;
+pub mod render;
 pub mod synthetic;
 
 pub use grid::{Cell, Grid};

@@ -1,0 +1,70 @@
+//! `reefscout synth`: renders the embedded synthetic reef as a site directory of imagery
+//! (orthomosaic, labels, one JPEG per cell, cameras.csv, site.toml) for the real pipeline.
+
+use crate::site::render::{render_site, RenderSpec};
+use crate::site::synthetic::SiteKind;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct SynthArgs {
+    /// Which synthetic site to render.
+    #[arg(long, value_enum)]
+    pub site: SiteKind,
+    /// Site directory to write (created if missing; files are overwritten).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the layout, colonies and textures (the same seed as `demo` gives the same
+    /// layout and colonies).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Cells per side of the grid.
+    #[arg(long, default_value_t = 30)]
+    pub grid: usize,
+    /// Side of the site in metres.
+    #[arg(long, default_value_t = 20.0)]
+    pub site_m: f64,
+    /// Side of each square image in pixels (DINOv2: 518).
+    #[arg(long, default_value_t = 518)]
+    pub image_px: usize,
+    /// Image footprint in cells per side.
+    #[arg(long, default_value_t = 3)]
+    pub footprint_cells: usize,
+    /// Largest camera position jitter along each axis, in centimetres.
+    #[arg(long, default_value_t = 3.0)]
+    pub jitter_cm: f64,
+    /// JPEG quality of the images (1–100).
+    #[arg(long, default_value_t = 90)]
+    pub quality: u8,
+    /// Longest side of ortho_thumb.png in pixels.
+    #[arg(long, default_value_t = 1024)]
+    pub thumb_px: usize,
+}
+
+pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+    let spec = RenderSpec {
+        kind: args.site,
+        seed: args.seed,
+        grid: args.grid,
+        site_m: args.site_m,
+        image_px: args.image_px,
+        footprint_cells: args.footprint_cells,
+        jitter_m: args.jitter_cm / 100.0,
+        jpeg_quality: args.quality,
+        thumb_px: args.thumb_px,
+    };
+    let start = Instant::now();
+    let r = render_site(&spec, &args.out)?;
+    println!(
+        "rendered site {} into {}: {} images of {} px, orthomosaic {} px ({:.1} px/m), {} colonies, in {:.1} s",
+        args.site.name(),
+        r.dir.display(),
+        r.images,
+        args.image_px,
+        r.ortho_px,
+        r.px_per_m,
+        r.colonies,
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
