@@ -5,4 +5,5 @@ mod common;
 mod gpu;
 mod rewards;
 mod scoring;
+mod sites;
 mod survey;

@@ -541,9 +541,12 @@ impl SiteDir {
                     let total = ((xs.1 - xs.0) * (ys.1 - ys.0)) as u64;
                     counts.iter_mut().for_each(|c| *c = 0);
                     let mut hard_n = 0u64;
+                    // The part of the square inside the raster (possibly empty).
+                    let x_lo = xs.0.clamp(0, w as i64) as usize;
+                    let x_hi = (xs.1.clamp(0, w as i64) as usize).max(x_lo);
                     for py in ys.0.max(0)..ys.1.min(h as i64) {
                         let line = &self.labels.pixels[py as usize * w..(py as usize + 1) * w];
-                        for &v in &line[xs.0.max(0) as usize..xs.1.clamp(0, w as i64) as usize] {
+                        for &v in &line[x_lo..x_hi] {
                             if let Some(sp) = lut[v as usize] {
                                 counts[sp] += 1;
                             }
