@@ -66,5 +66,11 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         r.colonies,
         start.elapsed().as_secs_f64()
     );
+    let phases: Vec<String> = r
+        .timings
+        .iter()
+        .map(|(name, s)| format!("{name} {s:.1} s"))
+        .collect();
+    println!("  ({})", phases.join(", "));
     Ok(())
 }

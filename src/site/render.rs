@@ -129,6 +129,8 @@ pub struct Rendered {
     pub px_per_m: f64,
     pub images: usize,
     pub colonies: usize,
+    /// Seconds spent in each phase, in order.
+    pub timings: Vec<(&'static str, f64)>,
 }
 
 /// The pixel geometry of a render: the grid extent is `n` px at `ppm` px/m, inside a canvas
@@ -174,11 +176,21 @@ pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
     std::fs::create_dir_all(&image_dir)
         .map_err(|e| Error::io("create directory", &image_dir, e))?;
 
+    let mut timings = Vec::new();
+    let mut clock = std::time::Instant::now();
+    let mut lap = |name: &'static str| {
+        timings.push((name, clock.elapsed().as_secs_f64()));
+        clock = std::time::Instant::now();
+    };
     let (rgb, labels) = paint(spec, &plan, &geo);
+    lap("paint");
     write_rasters(spec, &geo, &rgb, &labels, out)?;
     drop(labels);
+    lap("rasters");
     let cameras = place_cameras(spec, &geo);
     write_images(spec, &geo, &rgb, &cameras, &image_dir)?;
+    lap("images");
+    // site.toml last: a directory that has one is complete.
     write_atomic(
         &out.join("cameras.csv"),
         cameras_csv(spec, &geo, &cameras).as_bytes(),
@@ -190,6 +202,7 @@ pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
         px_per_m: geo.ppm,
         images: cameras.len(),
         colonies: plan.colonies().len(),
+        timings,
     })
 }
 
@@ -328,34 +341,48 @@ const HABITAT_BLEND: f32 = 0.12;
 /// Spacing (m) of the lattice on which the plan's habitat logits are sampled.
 const LOGIT_LATTICE_M: f64 = 0.05;
 
-/// The plan's habitat logits sampled on a lattice over the canvas, bilinearly interpolated.
-struct Logits {
+/// Smooth site-wide fields per lattice point: the plan's habitat logits, then the light
+/// gain per colour channel (the look's drift across the site).
+const FIELDS: usize = HABITAT_COUNT + 3;
+
+/// The smooth fields sampled on a lattice over the canvas, bilinearly interpolated.
+struct Lattice {
     origin: f64,
     n: usize,
-    values: Vec<[f32; HABITAT_COUNT]>,
+    values: Vec<[f32; FIELDS]>,
 }
 
-impl Logits {
-    fn new(plan: &GroundPlan, geo: &Geometry) -> Logits {
+impl Lattice {
+    fn new(plan: &GroundPlan, geo: &Geometry, seed: u64, drift: f32) -> Lattice {
         let origin = geo.metres(0) - LOGIT_LATTICE_M;
         let n = ((geo.side as f64 / geo.ppm) / LOGIT_LATTICE_M).ceil() as usize + 3;
+        let style = plan.style_scale_m() as f32;
         let values = (0..n * n)
             .into_par_iter()
             .map(|i| {
                 let x = origin + (i % n) as f64 * LOGIT_LATTICE_M;
                 let y = origin + (i / n) as f64 * LOGIT_LATTICE_M;
-                plan.habitat_logits(x, y).map(|v| v as f32)
+                let mut v = [0.0; FIELDS];
+                for (o, l) in v.iter_mut().zip(plan.habitat_logits(x, y)) {
+                    *o = l as f32;
+                }
+                let (sx, sy) = (x as f32 / style, y as f32 / style);
+                let gain = 1.0 + drift * fbm(seed ^ 7, sx, sy, 2);
+                v[HABITAT_COUNT] = gain * (1.0 + 0.5 * drift * fbm(seed ^ 8, sx, sy, 2));
+                v[HABITAT_COUNT + 1] = gain;
+                v[HABITAT_COUNT + 2] = gain * (1.0 + 0.5 * drift * fbm(seed ^ 9, sx, sy, 2));
+                v
             })
             .collect();
-        Logits { origin, n, values }
+        Lattice { origin, n, values }
     }
-    fn at(&self, x: f64, y: f64) -> [f32; HABITAT_COUNT] {
+    fn at(&self, x: f64, y: f64) -> [f32; FIELDS] {
         let gx = ((x - self.origin) / LOGIT_LATTICE_M).clamp(0.0, (self.n - 2) as f64);
         let gy = ((y - self.origin) / LOGIT_LATTICE_M).clamp(0.0, (self.n - 2) as f64);
         let (ix, iy) = ((gx as usize).min(self.n - 2), (gy as usize).min(self.n - 2));
         let (tx, ty) = ((gx - ix as f64) as f32, (gy - iy as f64) as f32);
         let v = |dx: usize, dy: usize| &self.values[(iy + dy) * self.n + ix + dx];
-        let mut out = [0.0; HABITAT_COUNT];
+        let mut out = [0.0; FIELDS];
         for (h, o) in out.iter_mut().enumerate() {
             let a = v(0, 0)[h] + (v(1, 0)[h] - v(0, 0)[h]) * tx;
             let b = v(0, 1)[h] + (v(1, 1)[h] - v(0, 1)[h]) * tx;
@@ -366,7 +393,7 @@ impl Logits {
 }
 
 /// The habitat at a point and, near a boundary, the runner-up and its blend weight.
-fn habitat_at(seed: u64, logits: &[f32; HABITAT_COUNT], x: f32, y: f32) -> (usize, usize, f32) {
+fn habitat_at(seed: u64, logits: &[f32], x: f32, y: f32) -> (usize, usize, f32) {
     let top = logits.iter().copied().fold(f32::MIN, f32::max);
     let (mut best, mut second) = ((0, f32::MIN), (0, f32::MIN));
     for (h, &l) in logits.iter().enumerate() {
@@ -703,14 +730,13 @@ fn plumes(h: u64, dx: f32, dy: f32, r: f32, x: f32, y: f32) -> Option<Rgb> {
 /// The canvas: RGB and labels, row-major from the north-west corner of the margin.
 fn paint(spec: &RenderSpec, plan: &GroundPlan, geo: &Geometry) -> (Vec<u8>, Vec<u8>) {
     let seed = mix64(spec.seed ^ 0x005E_ED0F_0A11);
-    let logits = Logits::new(plan, geo);
     let side = geo.side;
     // The look of the seafloor drifts across the site: strongly at sparse, little at uniform.
     let drift = match spec.kind {
         SiteKind::Sparse => 0.22,
         SiteKind::Uniform => 0.07,
     };
-    let style = plan.style_scale_m() as f32;
+    let lattice = Lattice::new(plan, geo, seed, drift);
     let colonies = plan.colonies();
     let mut rgb = vec![0u8; side * side * 3];
     let mut labels = vec![0u8; side * side];
@@ -728,7 +754,8 @@ fn paint(spec: &RenderSpec, plan: &GroundPlan, geo: &Geometry) -> (Vec<u8>, Vec<
             for i in 0..side {
                 let xm = geo.metres(i);
                 let x = xm as f32;
-                let (h1, h2, w) = habitat_at(seed, &logits.at(xm, ym), x, y);
+                let fields = lattice.at(xm, ym);
+                let (h1, h2, w) = habitat_at(seed, &fields[..HABITAT_COUNT], x, y);
                 let mut c = habitat_colour(Habitat::ALL[h1], seed, x, y);
                 if w > 0.0 {
                     c = lerp(c, habitat_colour(Habitat::ALL[h2], seed, x, y), w);
@@ -747,14 +774,8 @@ fn paint(spec: &RenderSpec, plan: &GroundPlan, geo: &Geometry) -> (Vec<u8>, Vec<
                         Hit::Miss => {}
                     }
                 }
-                let light = 1.0 + drift * fbm(seed ^ 7, x / style, y / style, 2);
-                let tint = [
-                    1.0 + 0.5 * drift * fbm(seed ^ 8, x / style, y / style, 2),
-                    1.0,
-                    1.0 + 0.5 * drift * fbm(seed ^ 9, x / style, y / style, 2),
-                ];
                 for ch in 0..3 {
-                    row[3 * i + ch] = to_u8(c[ch] * light * tint[ch]);
+                    row[3 * i + ch] = to_u8(c[ch] * fields[HABITAT_COUNT + ch]);
                 }
                 label_row[i] = label;
             }
@@ -893,8 +914,12 @@ fn write_images(
             for u in 0..px {
                 let fx = (u as f32 + 0.5) / px as f32 - 0.5 - vx;
                 let gain = exposure * (1.0 - vignette * (fx * fx + fy * fy) * 2.0);
+                // Sensor noise: per channel the sum of two 16-bit uniforms (triangular,
+                // scaled to standard deviation sigma), six of them from two draws.
+                let bits = [rng.random::<u64>(), rng.random::<u64>()];
                 for ch in 0..3 {
-                    let noise = (rng.random::<f32>() + rng.random::<f32>() - 1.0) * 2.45 * sigma;
+                    let pick = |k: usize| (bits[k / 4] >> (16 * (k % 4))) as u16 as f32 / 65536.0;
+                    let noise = (pick(2 * ch) + pick(2 * ch + 1) - 1.0) * 2.45 * sigma;
                     let c = source[3 * u + ch] as f32 / 255.0;
                     line[3 * u + ch] = to_u8((c * wb[ch] * keep[ch] + veil[ch]) * gain + noise);
                 }
