@@ -62,6 +62,8 @@ struct GridToml {
 struct ImagesToml {
     cameras: String,
     dir: String,
+    /// An orthomosaic thumbnail (north-up, covering the grid) for the reports.
+    thumbnail: Option<String>,
 }
 
 impl Default for ImagesToml {
@@ -69,6 +71,7 @@ impl Default for ImagesToml {
         Self {
             cameras: "cameras.csv".into(),
             dir: "images".into(),
+            thumbnail: None,
         }
     }
 }
@@ -165,6 +168,8 @@ pub struct SiteDir {
     pub manifest_path: PathBuf,
     pub cameras_path: PathBuf,
     pub image_dir: PathBuf,
+    /// `[images] thumbnail`: an orthomosaic thumbnail for the reports, if the site has one.
+    pub thumbnail: Option<PathBuf>,
     /// The embedding store's path (it need not exist yet).
     pub store_path: PathBuf,
 }
@@ -304,6 +309,17 @@ impl SiteDir {
                 .file_name()
                 .map_or_else(|| "site".into(), |n| n.to_string_lossy().into_owned()),
         };
+        if let Some(t) = &toml.images.thumbnail {
+            if !dir.join(t).is_file() {
+                return Err(Error::format(
+                    &manifest_path,
+                    format!(
+                        "field images.thumbnail: {} is not a file",
+                        dir.join(t).display()
+                    ),
+                ));
+            }
+        }
         Ok(SiteDir {
             dir: dir.to_path_buf(),
             name,
@@ -319,6 +335,7 @@ impl SiteDir {
             labels,
             cameras_path,
             image_dir: dir.join(&toml.images.dir),
+            thumbnail: toml.images.thumbnail.as_ref().map(|t| dir.join(t)),
             store_path: dir.join(&toml.embeddings.store),
             manifest_path,
         })

@@ -966,7 +966,10 @@ fn site_toml(spec: &RenderSpec) -> String {
     let _ = writeln!(t, "[grid]\norigin = [0.0, 0.0]");
     let _ = writeln!(t, "cell_size = {:?}", spec.site_m / spec.grid as f64);
     let _ = writeln!(t, "cols = {}\nrows = {}\n", spec.grid, spec.grid);
-    let _ = writeln!(t, "[images]\ncameras = \"cameras.csv\"\ndir = \"images\"\n");
+    let _ = writeln!(
+        t,
+        "[images]\ncameras = \"cameras.csv\"\ndir = \"images\"\nthumbnail = \"ortho_thumb.png\"\n"
+    );
     let _ = writeln!(
         t,
         "[ground_truth]\nlabels = \"labels.png\"\n\n[ground_truth.species]"
