@@ -30,6 +30,9 @@ pub enum Error {
     /// The GPU backend failed (no adapter, a validation error, out of memory, a lost device).
     #[error("gpu: {0}")]
     Gpu(String),
+    /// ONNX Runtime is missing or could not be loaded; the message says how to install it.
+    #[error("{0}")]
+    Runtime(String),
 }
 
 impl Error {

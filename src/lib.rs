@@ -3,14 +3,18 @@
 //!
 //! The modules follow the data flow, images → embeddings → scores → decisions → rewards →
 //! reports:
+//! - [`embed`]: images → DINOv2 patch embeddings through ONNX Runtime, with the exact
+//!   preprocessing, into a resumable store;
 //! - [`site`]: the survey grid, its images, ground truth, and the synthetic reef default;
-//! - [`store`]: patch embeddings of a set of images, validated once;
+//! - [`store`]: patch embeddings of a set of images, validated once, and the on-disk,
+//!   memory-mapped store file;
 //! - [`score`]: cosine-max, thresholds, argmax and counts (Eq. 4–8), behind one engine trait;
 //! - [`survey`]: exemplars from clicks, the context buffer (Eq. 9–11), the planners;
 //! - [`sim`]: trials in lockstep and reward curves;
 //! - [`report`]: CSV, JSON, tables and plots.
 
 pub mod cli;
+pub mod embed;
 pub mod error;
 pub mod report;
 pub mod score;

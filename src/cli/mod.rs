@@ -3,7 +3,9 @@
 
 pub mod bench;
 pub mod demo;
+pub mod embed;
 pub mod score;
+pub mod store;
 
 use clap::{Parser, Subcommand};
 
@@ -24,6 +26,10 @@ pub enum Command {
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
     Bench(bench::BenchArgs),
+    /// Embed images with an ONNX DINOv2 model into a resumable patch-embedding store.
+    Embed(embed::EmbedArgs),
+    /// Inspect an embedding store.
+    Store(store::StoreArgs),
 }
 
 /// Runs a parsed command line.
@@ -32,5 +38,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Embed(args) => embed::run(&args),
+        Command::Store(args) => store::run(&args),
     }
 }

@@ -66,7 +66,7 @@ fn fill_and_rename(mut file: File, tmp: &Path, dest: &Path, bytes: &[u8]) -> cra
 
 /// Flushes the directory entry of the rename where the platform allows it (Unix). Failure
 /// here does not undo a completed rename, so it is not reported.
-fn sync_dir(dir: &Path) {
+pub(crate) fn sync_dir(dir: &Path) {
     #[cfg(unix)]
     if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();

@@ -4,6 +4,8 @@
 //! (finite values, a square patch grid) happen once, here, and each patch's inverse norm is
 //! computed once instead of per exemplar pair.
 
+pub mod file;
+
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;

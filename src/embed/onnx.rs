@@ -1,0 +1,443 @@
+//! The ONNX side of `embed`: finding the ONNX Runtime library (`ort` is built with
+//! `load-dynamic`, so nothing is linked at build time), opening a DINOv2-like model, checking
+//! its interface before any work, and slicing the patch tokens out of its output.
+//!
+//! A model qualifies when it has exactly one input, a float tensor `[B, 3, H, W]` (usually
+//! `pixel_values`), and an output `last_hidden_state` (or a single output of any name) of
+//! shape `[B, T, d]`. The token layout is read from T for P = (size / 14)² patches:
+//! T = P is patches only, T = 1 + P is CLS then patches, and T = 1 + R + P (R ≥ 1) is CLS,
+//! R register tokens (4 for DINOv2 with registers), then patches.
+
+use crate::{Error, Result};
+use ort::environment::Environment;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The command that installs the runtime this crate is tested with.
+pub const INSTALL_HINT: &str = "install it with `python3 -m pip install onnxruntime==1.31.1`, or set ORT_DYLIB_PATH to a libonnxruntime.so";
+
+/// The output read when a model has several.
+pub const OUTPUT_NAME: &str = "last_hidden_state";
+
+/// Finds the ONNX Runtime shared library: `ORT_DYLIB_PATH` first (which must then exist),
+/// then the `onnxruntime` package of `python3` (`…/onnxruntime/capi/libonnxruntime.so*`),
+/// then `/usr/lib`, `/usr/local/lib`, `/usr/lib/x86_64-linux-gnu` and `ldconfig -p`.
+pub fn find_onnxruntime() -> Result<PathBuf> {
+    if let Some(path) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        let path = PathBuf::from(path);
+        if path.is_file() {
+            return Ok(path);
+        }
+        return Err(Error::Runtime(format!(
+            "ORT_DYLIB_PATH={} is not a file; {INSTALL_HINT}",
+            path.display()
+        )));
+    }
+    if let Some(found) = python_package_dir().and_then(|dir| library_in(&dir.join("capi"))) {
+        return Ok(found);
+    }
+    for dir in ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"] {
+        if let Some(found) = library_in(Path::new(dir)) {
+            return Ok(found);
+        }
+    }
+    if let Some(found) = ldconfig_library() {
+        return Ok(found);
+    }
+    Err(Error::Runtime(format!(
+        "libonnxruntime.so not found (looked at ORT_DYLIB_PATH, python3's onnxruntime package, /usr/lib, /usr/local/lib, /usr/lib/x86_64-linux-gnu and ldconfig -p); {INSTALL_HINT}"
+    )))
+}
+
+/// The directory of `python3`'s `onnxruntime` package, if python3 and the package exist.
+fn python_package_dir() -> Option<PathBuf> {
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import onnxruntime, os; print(os.path.dirname(onnxruntime.__file__))",
+        ])
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let dir = String::from_utf8(out.stdout).ok()?;
+    let dir = dir.trim();
+    (!dir.is_empty()).then(|| PathBuf::from(dir))
+}
+
+/// `libonnxruntime.so` or a versioned `libonnxruntime.so.X.Y.Z` in `dir`, preferring the
+/// plain name, then the highest-sorting versioned one.
+fn library_in(dir: &Path) -> Option<PathBuf> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n == "libonnxruntime.so" || n.starts_with("libonnxruntime.so."))
+                && p.is_file()
+        })
+        .collect();
+    found.sort();
+    let plain = dir.join("libonnxruntime.so");
+    if found.contains(&plain) {
+        return Some(plain);
+    }
+    found.pop()
+}
+
+fn ldconfig_library() -> Option<PathBuf> {
+    let out = std::process::Command::new("ldconfig")
+        .arg("-p")
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|line| {
+            let (name, path) = line.split_once("=>")?;
+            let name = name.trim();
+            (name.starts_with("libonnxruntime.so")).then(|| PathBuf::from(path.trim()))
+        })
+}
+
+/// The process-wide ONNX Runtime environment, loaded once from [`find_onnxruntime`]. A
+/// failure is remembered, so every caller sees the same one-line error.
+pub fn environment() -> Result<Environment> {
+    static ENV: OnceLock<std::result::Result<Environment, String>> = OnceLock::new();
+    ENV.get_or_init(|| {
+        let path = find_onnxruntime().map_err(|e| e.to_string())?;
+        let builder = ort::init_from(&path).map_err(|e| {
+            format!(
+                "ONNX Runtime: cannot load {}: {e}; {INSTALL_HINT}",
+                path.display()
+            )
+        })?;
+        builder.with_name("reefscout").build().map_err(|e| {
+            format!(
+                "ONNX Runtime: cannot create the environment from {}: {e}",
+                path.display()
+            )
+        })
+    })
+    .clone()
+    .map_err(Error::Runtime)
+}
+
+/// Where the patch tokens sit among a model's output tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TokenLayout {
+    /// A CLS token comes first.
+    pub cls: bool,
+    /// Register tokens after CLS (DINOv2 with registers has 4).
+    pub registers: usize,
+    /// Patch tokens, last: (size / patch)².
+    pub patches: usize,
+}
+
+impl TokenLayout {
+    /// The layout for `tokens` output tokens when the image has `patches` patches: T = P,
+    /// T = 1 + P, or T = 1 + R + P with R ≥ 1. `None` for any other T.
+    pub fn from_tokens(tokens: usize, patches: usize) -> Option<Self> {
+        if patches == 0 || tokens < patches {
+            return None;
+        }
+        let extra = tokens - patches;
+        Some(Self {
+            cls: extra > 0,
+            registers: extra.saturating_sub(1),
+            patches,
+        })
+    }
+    /// All tokens per image.
+    pub fn tokens(&self) -> usize {
+        self.cls as usize + self.registers + self.patches
+    }
+    /// Tokens before the first patch token.
+    pub fn skip(&self) -> usize {
+        self.cls as usize + self.registers
+    }
+    /// "CLS + 4 registers + 1369 patches", for messages.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if self.cls {
+            parts.push("CLS".to_string());
+        }
+        if self.registers > 0 {
+            parts.push(format!(
+                "{} register{}",
+                self.registers,
+                if self.registers == 1 { "" } else { "s" }
+            ));
+        }
+        parts.push(format!("{} patches", self.patches));
+        parts.join(" + ")
+    }
+}
+
+/// The patch tokens of one batch: `[images, layout.patches, dim]` f32, row-major.
+#[derive(Debug)]
+pub struct PatchTokens {
+    pub layout: TokenLayout,
+    pub dim: usize,
+    pub images: usize,
+    pub values: Vec<f32>,
+}
+
+/// An open model with a checked interface, for one `--size`.
+pub struct Model {
+    path: PathBuf,
+    session: Session,
+    input: String,
+    output: String,
+    size: usize,
+    patch: usize,
+    patches: usize,
+    fixed_batch: Option<usize>,
+    /// Threads ONNX Runtime uses inside an operator.
+    pub intra_threads: usize,
+}
+
+/// `name (f32 [-1, 3, 518, 518])` for messages.
+fn describe_outlet(name: &str, ty: &ValueType) -> String {
+    match ty {
+        ValueType::Tensor { ty, shape, .. } => format!("{name} ({ty} {shape:?})"),
+        other => format!("{name} ({other})"),
+    }
+}
+
+fn is_float(ty: &ValueType) -> bool {
+    matches!(
+        ty.tensor_type(),
+        Some(
+            TensorElementType::Float32
+                | TensorElementType::Float16
+                | TensorElementType::Float64
+                | TensorElementType::Bfloat16
+        )
+    )
+}
+
+/// A static (non-negative) dimension, or None for a dynamic one.
+fn fixed(dim: i64) -> Option<usize> {
+    (dim >= 0).then_some(dim as usize)
+}
+
+impl Model {
+    /// Opens `path` with graph optimisation level "all" and one intra-op thread per
+    /// available core (sequential execution), and checks its input and output against
+    /// `size` (a multiple of `patch`). Every refusal is one line naming the file and the
+    /// shapes seen.
+    pub fn open(path: &Path, size: usize, patch: usize) -> Result<Self> {
+        let env = environment()?;
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let ort_err = |e: ort::Error<_>| Error::format(path, format!("ONNX Runtime: {e}"));
+        let mut builder = Session::builder(&env)
+            .map_err(|e| Error::format(path, format!("ONNX Runtime: {e}")))?
+            .with_optimization_level(GraphOptimizationLevel::All)
+            .map_err(ort_err)?
+            .with_intra_threads(threads)
+            .map_err(ort_err)?
+            .with_inter_threads(1)
+            .map_err(ort_err)?;
+        let session = builder
+            .commit_from_file(path)
+            .map_err(|e| Error::format(path, format!("cannot load the ONNX model: {e}")))?;
+
+        let inputs: Vec<String> = session
+            .inputs()
+            .iter()
+            .map(|o| describe_outlet(o.name(), o.dtype()))
+            .collect();
+        let floats: Vec<_> = session
+            .inputs()
+            .iter()
+            .filter(|o| is_float(o.dtype()))
+            .collect();
+        if floats.len() != 1 || session.inputs().len() != 1 {
+            return Err(Error::format(
+                path,
+                format!(
+                    "need exactly one input, a float image tensor [B, 3, H, W]; the model has {} float input(s) among: {}",
+                    floats.len(),
+                    if inputs.is_empty() { "none".to_string() } else { inputs.join(", ") }
+                ),
+            ));
+        }
+        let input = floats[0];
+        let in_desc = describe_outlet(input.name(), input.dtype());
+        if input.dtype().tensor_type() != Some(TensorElementType::Float32) {
+            return Err(Error::format(path, format!("input {in_desc} must be f32")));
+        }
+        let in_shape: Vec<i64> = input
+            .dtype()
+            .tensor_shape()
+            .map(|s| s.to_vec())
+            .unwrap_or_default();
+        let shape_ok = in_shape.len() == 4
+            && fixed(in_shape[1]).is_none_or(|c| c == 3)
+            && fixed(in_shape[2]).is_none_or(|h| h == size)
+            && fixed(in_shape[3]).is_none_or(|w| w == size);
+        if !shape_ok {
+            return Err(Error::format(
+                path,
+                format!(
+                    "input {in_desc} does not take [B, 3, {size}, {size}] images (--size {size})"
+                ),
+            ));
+        }
+        let fixed_batch = fixed(in_shape[0]).filter(|&b| b > 0);
+
+        let outputs: Vec<String> = session
+            .outputs()
+            .iter()
+            .map(|o| describe_outlet(o.name(), o.dtype()))
+            .collect();
+        let output = session
+            .outputs()
+            .iter()
+            .find(|o| o.name() == OUTPUT_NAME)
+            .or_else(|| (session.outputs().len() == 1).then(|| &session.outputs()[0]))
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    format!(
+                        "no output named `{OUTPUT_NAME}`, and {} outputs to choose from: {}",
+                        outputs.len(),
+                        outputs.join(", ")
+                    ),
+                )
+            })?;
+        let out_desc = describe_outlet(output.name(), output.dtype());
+        if output.dtype().tensor_type() != Some(TensorElementType::Float32) {
+            return Err(Error::format(
+                path,
+                format!("output {out_desc} must be f32"),
+            ));
+        }
+        let patches = (size / patch) * (size / patch);
+        if let Some(shape) = output.dtype().tensor_shape() {
+            if shape.len() != 3 {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "output {out_desc} has rank {}; need [B, T, d] tokens (input {in_desc})",
+                        shape.len()
+                    ),
+                ));
+            }
+            if let Some(t) = fixed(shape[1]) {
+                if TokenLayout::from_tokens(t, patches).is_none() {
+                    return Err(Error::format(
+                        path,
+                        format!(
+                            "output {out_desc} has {t} tokens; {}",
+                            layout_rule(patches, size, patch)
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            input: input.name().to_string(),
+            output: output.name().to_string(),
+            session,
+            size,
+            patch,
+            patches,
+            fixed_batch,
+            intra_threads: threads,
+        })
+    }
+
+    /// The batch the model's input is fixed to, if its first axis is static.
+    pub fn fixed_batch(&self) -> Option<usize> {
+        self.fixed_batch
+    }
+
+    /// The input and output names read.
+    pub fn io_names(&self) -> (&str, &str) {
+        (&self.input, &self.output)
+    }
+
+    /// Runs `images` preprocessed images (`pixels` is `[images, 3, size, size]`, possibly
+    /// followed by zero padding up to a fixed batch) and returns their patch tokens.
+    pub fn run(&mut self, pixels: &[f32], images: usize) -> Result<PatchTokens> {
+        let per = 3 * self.size * self.size;
+        let batch = pixels.len() / per;
+        if pixels.len() != batch * per || images == 0 || images > batch {
+            return Err(Error::input(
+                "embed batch",
+                format!("{} values for {images} images of {per}", pixels.len()),
+            ));
+        }
+        let in_shape = [batch, 3, self.size, self.size];
+        let tensor = TensorRef::from_array_view((in_shape, pixels))
+            .map_err(|e| Error::format(&self.path, format!("ONNX Runtime: {e}")))?;
+        let path = self.path.clone();
+        let output_name = self.output.clone();
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input.as_str() => tensor])
+            .map_err(|e| {
+                Error::format(
+                    &path,
+                    format!("ONNX Runtime run on input {in_shape:?}: {e}"),
+                )
+            })?;
+        let value = outputs.get(&output_name).ok_or_else(|| {
+            Error::format(&path, format!("the run returned no output `{output_name}`"))
+        })?;
+        let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| {
+            Error::format(
+                &path,
+                format!("output `{output_name}` is not an f32 tensor: {e}"),
+            )
+        })?;
+        let shape: Vec<i64> = shape.to_vec();
+        let bad = |why: String| {
+            Error::format(
+                &path,
+                format!("output `{output_name}` has shape {shape:?} for input {in_shape:?}: {why}"),
+            )
+        };
+        let [b, t, d] = shape[..] else {
+            return Err(bad(format!("rank {}; need [B, T, d] tokens", shape.len())));
+        };
+        let (b, t, d) = (b as usize, t as usize, d as usize);
+        if b != batch {
+            return Err(bad(format!("need B = {batch}")));
+        }
+        if d == 0 {
+            return Err(bad("d = 0".into()));
+        }
+        let layout = TokenLayout::from_tokens(t, self.patches)
+            .ok_or_else(|| bad(layout_rule(self.patches, self.size, self.patch)))?;
+        let per_image = t * d;
+        let mut values = Vec::with_capacity(images * self.patches * d);
+        for image in 0..images {
+            let start = image * per_image + layout.skip() * d;
+            values.extend_from_slice(&data[start..start + self.patches * d]);
+        }
+        Ok(PatchTokens {
+            layout,
+            dim: d,
+            images,
+            values,
+        })
+    }
+}
+
+fn layout_rule(patches: usize, size: usize, patch: usize) -> String {
+    format!(
+        "need T = P, 1 + P or 1 + R + P tokens with P = {patches} ({side}×{side} patches of {patch} px at --size {size})",
+        side = size / patch.max(1)
+    )
+}

@@ -1,0 +1,326 @@
+//! Image decoding and the DINOv2 preprocessing, defined exactly here so that embeddings,
+//! clicks and tests all agree on which original pixels land in which patch.
+//!
+//! The steps, in order:
+//! 1. decode JPEG, PNG or TIFF (8- or 16-bit, greyscale, RGB, with or without alpha);
+//! 2. apply the EXIF orientation the file carries;
+//! 3. convert to f32 RGB in [0, 1]: 8-bit values are divided by 255, 16-bit by 65535 (float
+//!    images are taken as they are); greyscale is repeated into 3 channels, alpha is dropped;
+//! 4. resize so that the shorter side is `size` ([`resized_dims`]: the longer side becomes
+//!    `floor(long · size / short)`), with a separable Catmull-Rom (bicubic, a = −0.5) filter
+//!    computed in f32. As in Pillow, the filter is widened by the scale factor when
+//!    shrinking (antialiasing), output pixel `i` is centred on source coordinate
+//!    `(i + 0.5) · in / out`, and taps outside the image are dropped with the remaining
+//!    weights renormalised to sum 1. Horizontal pass first, then vertical; the result is
+//!    **clamped to [0, 1]** (bicubic overshoots at edges);
+//! 5. centre-crop `size`×`size`, at offset `floor((resized − size) / 2)` on each axis (only
+//!    the cropped pixels are ever computed);
+//! 6. normalise each channel with the ImageNet mean (0.485, 0.456, 0.406) and std
+//!    (0.229, 0.224, 0.225): `(v − mean) / std`;
+//! 7. lay out as planar CHW f32, which is one image of the NCHW batch.
+
+use crate::{Error, Result};
+use image::{DynamicImage, ImageDecoder, ImageReader};
+use std::path::Path;
+
+/// DINOv2's patch side in pixels.
+pub const PATCH_SIZE: u32 = 14;
+/// ImageNet channel means (RGB), applied after scaling to [0, 1].
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// ImageNet channel standard deviations (RGB).
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// The size of the resized image, before cropping, for an `orig_w`×`orig_h` image whose
+/// shorter side becomes `size`: the longer side is `floor(long · size / short)`, computed in
+/// integers (as torchvision and Hugging Face do). Both the resize and [`pixel_to_patch`] use
+/// this, so the two can never disagree. A zero side gives (0, 0).
+pub fn resized_dims(orig_w: u32, orig_h: u32, size: u32) -> (u32, u32) {
+    if orig_w == 0 || orig_h == 0 {
+        return (0, 0);
+    }
+    let scaled = |long: u32, short: u32| (long as u64 * size as u64 / short as u64) as u32;
+    if orig_w <= orig_h {
+        (size, scaled(orig_h, orig_w))
+    } else {
+        (scaled(orig_w, orig_h), size)
+    }
+}
+
+/// The left and top offsets of the centre crop inside the resized image:
+/// `floor((resized − size) / 2)` on each axis.
+pub fn crop_offsets(orig_w: u32, orig_h: u32, size: u32) -> (u32, u32) {
+    let (rw, rh) = resized_dims(orig_w, orig_h, size);
+    (rw.saturating_sub(size) / 2, rh.saturating_sub(size) / 2)
+}
+
+/// Maps a point in the original image to the index of the patch it falls in, after the same
+/// resize and centre crop as the preprocessing.
+///
+/// - `orig_w`, `orig_h`: the image's size **after** EXIF orientation (as displayed).
+/// - `x`, `y`: continuous pixel coordinates from the top-left corner of the image; pixel
+///   column `i` covers `[i, i + 1)`, so pass `i as f64 + 0.5` for the centre of pixel `i`.
+/// - `size`: the crop side (`--size`), `patch`: the patch side (14 for DINOv2).
+///
+/// The resize maps original coordinate `u` to `u · resized / orig` on each axis (the filter
+/// centres output pixel `j` on `(j + 0.5) · orig / resized`), then the crop subtracts
+/// [`crop_offsets`]. The result is the row-major index `row · (size / patch) + col`, or
+/// `None` where the point falls outside the crop (or outside the image, or is not finite,
+/// or where `size` is not a positive multiple of `patch`).
+pub fn pixel_to_patch(
+    orig_w: u32,
+    orig_h: u32,
+    size: u32,
+    patch: u32,
+    x: f64,
+    y: f64,
+) -> Option<usize> {
+    if orig_w == 0 || orig_h == 0 || patch == 0 || size == 0 || !size.is_multiple_of(patch) {
+        return None;
+    }
+    if !(x.is_finite() && y.is_finite())
+        || x < 0.0
+        || y < 0.0
+        || x >= orig_w as f64
+        || y >= orig_h as f64
+    {
+        return None;
+    }
+    let (rw, rh) = resized_dims(orig_w, orig_h, size);
+    let (left, top) = crop_offsets(orig_w, orig_h, size);
+    let cx = x * rw as f64 / orig_w as f64 - left as f64;
+    let cy = y * rh as f64 / orig_h as f64 - top as f64;
+    if cx < 0.0 || cy < 0.0 || cx >= size as f64 || cy >= size as f64 {
+        return None;
+    }
+    let side = (size / patch) as usize;
+    let col = ((cx / patch as f64).floor() as usize).min(side - 1);
+    let row = ((cy / patch as f64).floor() as usize).min(side - 1);
+    Some(row * side + col)
+}
+
+/// Reads an image's size from its header (before EXIF orientation) without decoding the
+/// pixels, refusing an unreadable file or one whose shorter side is under [`PATCH_SIZE`].
+pub fn check_header(path: &Path) -> Result<(u32, u32)> {
+    let (w, h) = reader(path)?
+        .into_dimensions()
+        .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))?;
+    check_min_side(path, w, h)?;
+    Ok((w, h))
+}
+
+fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>> {
+    ImageReader::open(path)
+        .map_err(|e| Error::io("open image", path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io("read image", path, e))
+}
+
+fn check_min_side(path: &Path, w: u32, h: u32) -> Result<()> {
+    if w.min(h) < PATCH_SIZE {
+        return Err(Error::format(
+            path,
+            format!(
+                "image is {w}×{h} px; its shorter side must be at least the patch size, {PATCH_SIZE} px"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes an image and applies its EXIF orientation, refusing an image whose shorter side
+/// is under [`PATCH_SIZE`]. Errors name the file.
+pub fn load_image(path: &Path) -> Result<DynamicImage> {
+    let decode_err =
+        |e: image::ImageError| Error::format(path, format!("cannot decode image: {e}"));
+    let mut decoder = reader(path)?.into_decoder().map_err(decode_err)?;
+    let orientation = decoder.orientation().map_err(decode_err)?;
+    let mut img = DynamicImage::from_decoder(decoder).map_err(decode_err)?;
+    img.apply_orientation(orientation);
+    check_min_side(path, img.width(), img.height())?;
+    Ok(img)
+}
+
+/// Decodes `path` and writes its preprocessed `[3, size, size]` tensor into `out`.
+pub fn preprocess_file(path: &Path, size: u32, out: &mut [f32]) -> Result<()> {
+    let img = load_image(path)?;
+    preprocess_image(&img, size, out).map_err(|why| Error::format(path, why))
+}
+
+/// Writes the preprocessed `[3, size, size]` CHW tensor of a decoded (and oriented) image
+/// into `out`, which must hold exactly `3 · size²` values. Steps 3–7 of the module docs.
+pub fn preprocess_image(
+    img: &DynamicImage,
+    size: u32,
+    out: &mut [f32],
+) -> std::result::Result<(), String> {
+    let need = 3 * size as usize * size as usize;
+    if size == 0 || out.len() != need {
+        return Err(format!(
+            "output holds {} values; size {size} needs {need}",
+            out.len()
+        ));
+    }
+    let (w, h) = (img.width(), img.height());
+    if w == 0 || h == 0 {
+        return Err(format!("image is {w}×{h} px"));
+    }
+    match img {
+        DynamicImage::ImageLuma8(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 1, 255.0), size, out)
+        }
+        DynamicImage::ImageLumaA8(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 2, 255.0), size, out)
+        }
+        DynamicImage::ImageRgb8(b) => resample(&Source::new(b.as_raw(), w, h, 3, 255.0), size, out),
+        DynamicImage::ImageRgba8(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 4, 255.0), size, out)
+        }
+        DynamicImage::ImageLuma16(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 1, 65535.0), size, out)
+        }
+        DynamicImage::ImageLumaA16(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 2, 65535.0), size, out)
+        }
+        DynamicImage::ImageRgb16(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 3, 65535.0), size, out)
+        }
+        DynamicImage::ImageRgba16(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 4, 65535.0), size, out)
+        }
+        DynamicImage::ImageRgb32F(b) => resample(&Source::new(b.as_raw(), w, h, 3, 1.0), size, out),
+        DynamicImage::ImageRgba32F(b) => {
+            resample(&Source::new(b.as_raw(), w, h, 4, 1.0), size, out)
+        }
+        other => {
+            let rgb = other.to_rgb32f();
+            resample(&Source::new(rgb.as_raw(), w, h, 3, 1.0), size, out)
+        }
+    }
+    Ok(())
+}
+
+/// Interleaved samples of one decoded image, read as RGB in [0, 1]: `channels` is 1 or 2
+/// for greyscale (the grey value is repeated, alpha ignored) and 3 or 4 for RGB(A).
+struct Source<'a, T> {
+    data: &'a [T],
+    width: usize,
+    height: usize,
+    channels: usize,
+    max: f32,
+}
+
+impl<'a, T: Copy + Into<f32>> Source<'a, T> {
+    fn new(data: &'a [T], width: u32, height: u32, channels: usize, max: f32) -> Self {
+        Self {
+            data,
+            width: width as usize,
+            height: height as usize,
+            channels,
+            max,
+        }
+    }
+
+    /// Channel `c` (0 = R, 1 = G, 2 = B) of pixel (x, y), scaled to [0, 1].
+    #[inline]
+    fn value(&self, x: usize, y: usize, c: usize) -> f32 {
+        let c = if self.channels < 3 { 0 } else { c };
+        self.data[(y * self.width + x) * self.channels + c].into() / self.max
+    }
+}
+
+/// The Catmull-Rom cubic (a = −0.5), support [−2, 2].
+pub fn catmull_rom(x: f64) -> f64 {
+    let x = x.abs();
+    if x < 1.0 {
+        (1.5 * x - 2.5) * x * x + 1.0
+    } else if x < 2.0 {
+        ((-0.5 * x + 2.5) * x - 4.0) * x + 2.0
+    } else {
+        0.0
+    }
+}
+
+/// The source taps of one output pixel: first source index and normalised weights.
+struct Taps {
+    first: usize,
+    weights: Vec<f32>,
+}
+
+/// Filter taps for output pixels `out_first..out_first + count` of an `in_len` → `out_len`
+/// resize along one axis (see the module docs for the convention).
+fn axis_taps(in_len: usize, out_len: usize, out_first: usize, count: usize) -> Vec<Taps> {
+    let scale = in_len as f64 / out_len as f64;
+    let widen = scale.max(1.0);
+    let support = 2.0 * widen;
+    (out_first..out_first + count)
+        .map(|i| {
+            let centre = (i as f64 + 0.5) * scale;
+            // Source pixel j sits at j + 0.5; keep those strictly inside the support.
+            let lo = ((centre - 0.5 - support).floor() as i64 + 1).max(0) as usize;
+            let hi = ((centre - 0.5 + support).ceil() as i64).min(in_len as i64) as usize;
+            let raw: Vec<f64> = (lo..hi.max(lo))
+                .map(|j| catmull_rom((j as f64 + 0.5 - centre) / widen))
+                .collect();
+            let sum: f64 = raw.iter().sum();
+            let weights = if sum != 0.0 {
+                raw.iter().map(|w| (w / sum) as f32).collect()
+            } else {
+                // Cannot happen for a support of at least 2 pixels; keep the nearest pixel.
+                let nearest = (centre.floor() as usize).min(in_len - 1);
+                return Taps {
+                    first: nearest,
+                    weights: vec![1.0],
+                };
+            };
+            Taps { first: lo, weights }
+        })
+        .collect()
+}
+
+/// Resizes, crops, clamps and normalises `src` into the CHW tensor `out`.
+fn resample<T: Copy + Into<f32>>(src: &Source<'_, T>, size: u32, out: &mut [f32]) {
+    let (rw, rh) = resized_dims(src.width as u32, src.height as u32, size);
+    let (left, top) = crop_offsets(src.width as u32, src.height as u32, size);
+    let s = size as usize;
+    let cols = axis_taps(src.width, rw as usize, left as usize, s);
+    let rows = axis_taps(src.height, rh as usize, top as usize, s);
+
+    // Source rows the vertical pass reads, and the horizontal pass over just those rows and
+    // the cropped columns: `horiz[(row - row_lo) * s + x][c]`.
+    let row_lo = rows.iter().map(|t| t.first).min().unwrap_or(0);
+    let row_hi = rows
+        .iter()
+        .map(|t| t.first + t.weights.len())
+        .max()
+        .unwrap_or(0);
+    let mut horiz = vec![[0f32; 3]; (row_hi - row_lo) * s];
+    for (r, line) in horiz.chunks_exact_mut(s).enumerate() {
+        let y = row_lo + r;
+        for (x, tap) in cols.iter().enumerate() {
+            let mut acc = [0f32; 3];
+            for (k, &w) in tap.weights.iter().enumerate() {
+                for (c, a) in acc.iter_mut().enumerate() {
+                    *a += w * src.value(tap.first + k, y, c);
+                }
+            }
+            line[x] = acc;
+        }
+    }
+
+    let plane = s * s;
+    for (y, tap) in rows.iter().enumerate() {
+        for x in 0..s {
+            let mut acc = [0f32; 3];
+            for (k, &w) in tap.weights.iter().enumerate() {
+                let v = horiz[(tap.first + k - row_lo) * s + x];
+                for c in 0..3 {
+                    acc[c] += w * v[c];
+                }
+            }
+            for c in 0..3 {
+                let v = acc[c].clamp(0.0, 1.0);
+                out[c * plane + y * s + x] = (v - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+            }
+        }
+    }
+}
