@@ -2,7 +2,8 @@
 //! clicks and tests all agree on which original pixels land in which patch.
 //!
 //! The steps, in order:
-//! 1. decode JPEG, PNG or TIFF (8- or 16-bit, greyscale, RGB, with or without alpha);
+//! 1. decode JPEG, PNG or TIFF (8- or 16-bit, greyscale, RGB, with or without alpha); a
+//!    JPEG that stops before its end-of-image marker is refused, not filled in;
 //! 2. apply the EXIF orientation the file carries;
 //! 3. convert to f32 RGB in [0, 1]: 8-bit values are divided by 255, 16-bit by 65535 (float
 //!    images are taken as they are); greyscale is repeated into 3 channels, alpha is dropped;
@@ -20,7 +21,8 @@
 //! 7. lay out as planar CHW f32, which is one image of the NCHW batch.
 
 use crate::{Error, Result};
-use image::{DynamicImage, ImageDecoder, ImageReader};
+use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader};
+use std::io::Cursor;
 use std::path::Path;
 
 /// DINOv2's patch side in pixels.
@@ -99,20 +101,85 @@ pub fn pixel_to_patch(
 }
 
 /// Reads an image's size from its header (before EXIF orientation) without decoding the
-/// pixels, refusing an unreadable file or one whose shorter side is under [`PATCH_SIZE`].
+/// pixels, refusing an unreadable file, a JPEG cut short, or an image whose shorter side is
+/// under [`PATCH_SIZE`]. Cheap enough to run on every image before any work starts.
 pub fn check_header(path: &Path) -> Result<(u32, u32)> {
-    let (w, h) = reader(path)?
+    let bytes = read_bytes(path)?;
+    let (w, h) = reader(path, &bytes)?
         .into_dimensions()
         .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))?;
     check_min_side(path, w, h)?;
     Ok((w, h))
 }
 
-fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>> {
-    ImageReader::open(path)
-        .map_err(|e| Error::io("open image", path, e))?
+fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io("read image", path, e))
+}
+
+/// A reader over the file's bytes with the format guessed from its content. A JPEG must
+/// reach its end-of-image marker: the decoder would otherwise fill a cut-off file with grey.
+fn reader<'a>(path: &Path, bytes: &'a [u8]) -> Result<ImageReader<Cursor<&'a [u8]>>> {
+    let reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| Error::io("read image", path, e))
+        .map_err(|e| Error::io("read image", path, e))?;
+    if reader.format() == Some(ImageFormat::Jpeg) && !jpeg_is_complete(bytes) {
+        return Err(Error::format(
+            path,
+            "JPEG data ends before its end-of-image marker (a truncated file?)",
+        ));
+    }
+    Ok(reader)
+}
+
+/// Walks a JPEG's marker segments and entropy-coded scans and reports whether the
+/// end-of-image marker (FF D9) of the main image is reached. Segments with a length (APPn,
+/// including an EXIF thumbnail, DQT, SOF, DHT, SOS headers…) are skipped whole; inside scan
+/// data, FF 00 (a stuffed byte), FF D0–D7 (restart markers) and fill bytes do not end it.
+pub fn jpeg_is_complete(b: &[u8]) -> bool {
+    if b.len() < 4 || b[0] != 0xFF || b[1] != 0xD8 {
+        return false;
+    }
+    let mut i = 2;
+    loop {
+        // Next marker: FF, optional FF fill bytes, then the marker code.
+        if i >= b.len() || b[i] != 0xFF {
+            return false;
+        }
+        while i < b.len() && b[i] == 0xFF {
+            i += 1;
+        }
+        let Some(&code) = b.get(i) else {
+            return false;
+        };
+        i += 1;
+        match code {
+            0xD9 => return true,
+            0x01 | 0xD0..=0xD7 => continue,
+            _ => {}
+        }
+        let Some(len) = b
+            .get(i..i + 2)
+            .map(|l| u16::from_be_bytes([l[0], l[1]]) as usize)
+        else {
+            return false;
+        };
+        if len < 2 {
+            return false;
+        }
+        i += len;
+        if code == 0xDA {
+            // Entropy-coded data runs until a marker other than stuffing or a restart.
+            loop {
+                match (b.get(i), b.get(i + 1)) {
+                    (Some(0xFF), Some(0x00 | 0xD0..=0xD7)) => i += 2,
+                    (Some(0xFF), Some(0xFF)) => i += 1,
+                    (Some(0xFF), Some(_)) => break,
+                    (Some(_), _) => i += 1,
+                    (None, _) => return false,
+                }
+            }
+        }
+    }
 }
 
 fn check_min_side(path: &Path, w: u32, h: u32) -> Result<()> {
@@ -127,12 +194,13 @@ fn check_min_side(path: &Path, w: u32, h: u32) -> Result<()> {
     Ok(())
 }
 
-/// Decodes an image and applies its EXIF orientation, refusing an image whose shorter side
-/// is under [`PATCH_SIZE`]. Errors name the file.
+/// Decodes an image and applies its EXIF orientation, refusing a JPEG cut short and an
+/// image whose shorter side is under [`PATCH_SIZE`]. Errors name the file.
 pub fn load_image(path: &Path) -> Result<DynamicImage> {
     let decode_err =
         |e: image::ImageError| Error::format(path, format!("cannot decode image: {e}"));
-    let mut decoder = reader(path)?.into_decoder().map_err(decode_err)?;
+    let bytes = read_bytes(path)?;
+    let mut decoder = reader(path, &bytes)?.into_decoder().map_err(decode_err)?;
     let orientation = decoder.orientation().map_err(decode_err)?;
     let mut img = DynamicImage::from_decoder(decoder).map_err(decode_err)?;
     img.apply_orientation(orientation);

@@ -454,3 +454,32 @@ fn exif_orientation_is_applied() {
         "bottom is blue"
     );
 }
+
+#[test]
+fn a_jpeg_is_complete_only_up_to_its_end_marker() {
+    use reefscout::embed::preprocess::jpeg_is_complete;
+    let img = random_rgb8(&mut rng(6), 40, 30);
+    // With an APP1 segment in front, as a camera writes one.
+    let jpeg = jpeg_with_orientation(&img, 1);
+    assert!(jpeg_is_complete(&jpeg));
+    let mut trailing = jpeg.clone();
+    trailing.extend_from_slice(b"trailing bytes after EOI");
+    assert!(jpeg_is_complete(&trailing));
+    for cut in (4..jpeg.len())
+        .step_by(7)
+        .chain([jpeg.len() - 1, jpeg.len() - 2])
+    {
+        assert!(
+            !jpeg_is_complete(&jpeg[..cut]),
+            "a prefix of {cut} bytes passed"
+        );
+    }
+    let dir = tempdir();
+    let path = dir.path().join("cut.jpg");
+    std::fs::write(&path, &jpeg[..jpeg.len() / 2]).unwrap();
+    let err = load_image(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("cut.jpg") && err.contains("end-of-image"),
+        "{err}"
+    );
+}
