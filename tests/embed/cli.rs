@@ -232,25 +232,23 @@ fn bad_input_gets_a_one_line_error_and_never_touches_a_store() {
         .into_iter()
         .chain((0..500u32).map(|i| (i * 7 % 251) as u8))
         .collect();
-    let cases: Vec<(&str, Box<dyn Fn(&Path)>)> = vec![
-        (
-            "corrupt.jpg",
-            Box::new(move |p| std::fs::write(p, &garbage).unwrap()),
-        ),
-        (
-            "truncated.jpg",
-            Box::new(move |p| std::fs::write(p, &jpeg[..jpeg.len() / 3]).unwrap()),
-        ),
-        ("empty.png", Box::new(|p| std::fs::write(p, b"").unwrap())),
-        (
-            "tiny.png",
-            Box::new(|p| save(&random_rgb8(&mut rng(26), 40, 13), p)),
-        ),
+    let mut tiny = Vec::new();
+    random_rgb8(&mut rng(26), 40, 13)
+        .write_to(
+            &mut std::io::Cursor::new(&mut tiny),
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+    let cases: [(&str, &[u8]); 4] = [
+        ("corrupt.jpg", &garbage),
+        ("truncated.jpg", &jpeg[..jpeg.len() / 3]),
+        ("empty.png", b""),
+        ("tiny.png", &tiny),
     ];
-    for (name, make) in cases {
+    for (name, bytes) in cases {
         let imgs = dir.path().join(format!("case-{name}"));
         write_images(&imgs, 27, 2, 28, 28);
-        make(&imgs.join(name));
+        std::fs::write(imgs.join(name), bytes).unwrap();
         let fresh = dir.path().join(format!("{name}.safetensors"));
         assert_refused(
             &embed(&model, &imgs, &fresh, &["--size", "28"]),
