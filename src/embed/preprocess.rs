@@ -233,38 +233,57 @@ pub fn preprocess_image(
         return Err(format!("image is {w}×{h} px"));
     }
     match img {
-        DynamicImage::ImageLuma8(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 1, 255.0), size, out)
-        }
-        DynamicImage::ImageLumaA8(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 2, 255.0), size, out)
-        }
-        DynamicImage::ImageRgb8(b) => resample(&Source::new(b.as_raw(), w, h, 3, 255.0), size, out),
-        DynamicImage::ImageRgba8(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 4, 255.0), size, out)
-        }
-        DynamicImage::ImageLuma16(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 1, 65535.0), size, out)
-        }
-        DynamicImage::ImageLumaA16(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 2, 65535.0), size, out)
-        }
-        DynamicImage::ImageRgb16(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 3, 65535.0), size, out)
-        }
-        DynamicImage::ImageRgba16(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 4, 65535.0), size, out)
-        }
-        DynamicImage::ImageRgb32F(b) => resample(&Source::new(b.as_raw(), w, h, 3, 1.0), size, out),
-        DynamicImage::ImageRgba32F(b) => {
-            resample(&Source::new(b.as_raw(), w, h, 4, 1.0), size, out)
-        }
+        DynamicImage::ImageLuma8(b) => resample(&Source::new(b.as_raw(), w, h, 1), size, out),
+        DynamicImage::ImageLumaA8(b) => resample(&Source::new(b.as_raw(), w, h, 2), size, out),
+        DynamicImage::ImageRgb8(b) => resample(&Source::new(b.as_raw(), w, h, 3), size, out),
+        DynamicImage::ImageRgba8(b) => resample(&Source::new(b.as_raw(), w, h, 4), size, out),
+        DynamicImage::ImageLuma16(b) => resample(&Source::new(b.as_raw(), w, h, 1), size, out),
+        DynamicImage::ImageLumaA16(b) => resample(&Source::new(b.as_raw(), w, h, 2), size, out),
+        DynamicImage::ImageRgb16(b) => resample(&Source::new(b.as_raw(), w, h, 3), size, out),
+        DynamicImage::ImageRgba16(b) => resample(&Source::new(b.as_raw(), w, h, 4), size, out),
+        DynamicImage::ImageRgb32F(b) => resample(&Source::new(b.as_raw(), w, h, 3), size, out),
+        DynamicImage::ImageRgba32F(b) => resample(&Source::new(b.as_raw(), w, h, 4), size, out),
         other => {
             let rgb = other.to_rgb32f();
-            resample(&Source::new(rgb.as_raw(), w, h, 3, 1.0), size, out)
+            resample(&Source::new(rgb.as_raw(), w, h, 3), size, out)
         }
     }
     Ok(())
+}
+
+/// A stored sample value, scaled to [0, 1]: 8-bit / 255, 16-bit / 65535, float as is.
+trait Sample: Copy {
+    fn unit(self) -> f32;
+}
+
+/// `v / 255` for every 8-bit value, computed once at compile time.
+const U8_UNIT: [f32; 256] = {
+    let mut t = [0f32; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = i as f32 / 255.0;
+        i += 1;
+    }
+    t
+};
+
+impl Sample for u8 {
+    #[inline]
+    fn unit(self) -> f32 {
+        U8_UNIT[self as usize]
+    }
+}
+impl Sample for u16 {
+    #[inline]
+    fn unit(self) -> f32 {
+        self as f32 / 65535.0
+    }
+}
+impl Sample for f32 {
+    #[inline]
+    fn unit(self) -> f32 {
+        self
+    }
 }
 
 /// Interleaved samples of one decoded image, read as RGB in [0, 1]: `channels` is 1 or 2
@@ -274,25 +293,41 @@ struct Source<'a, T> {
     width: usize,
     height: usize,
     channels: usize,
-    max: f32,
 }
 
-impl<'a, T: Copy + Into<f32>> Source<'a, T> {
-    fn new(data: &'a [T], width: u32, height: u32, channels: usize, max: f32) -> Self {
+impl<'a, T: Sample> Source<'a, T> {
+    fn new(data: &'a [T], width: u32, height: u32, channels: usize) -> Self {
         Self {
             data,
             width: width as usize,
             height: height as usize,
             channels,
-            max,
         }
     }
 
-    /// Channel `c` (0 = R, 1 = G, 2 = B) of pixel (x, y), scaled to [0, 1].
-    #[inline]
-    fn value(&self, x: usize, y: usize, c: usize) -> f32 {
-        let c = if self.channels < 3 { 0 } else { c };
-        self.data[(y * self.width + x) * self.channels + c].into() / self.max
+    /// Row `y` as interleaved RGB in [0, 1] into `row` (`3 · width` values).
+    fn load_row(&self, y: usize, row: &mut [f32]) {
+        let line = &self.data[y * self.width * self.channels..(y + 1) * self.width * self.channels];
+        match self.channels {
+            1 | 2 => {
+                for (px, rgb) in line
+                    .chunks_exact(self.channels)
+                    .zip(row.chunks_exact_mut(3))
+                {
+                    rgb.fill(px[0].unit());
+                }
+            }
+            _ => {
+                for (px, rgb) in line
+                    .chunks_exact(self.channels)
+                    .zip(row.chunks_exact_mut(3))
+                {
+                    rgb[0] = px[0].unit();
+                    rgb[1] = px[1].unit();
+                    rgb[2] = px[2].unit();
+                }
+            }
+        }
     }
 }
 
@@ -345,48 +380,53 @@ fn axis_taps(in_len: usize, out_len: usize, out_first: usize, count: usize) -> V
         .collect()
 }
 
-/// Resizes, crops, clamps and normalises `src` into the CHW tensor `out`.
-fn resample<T: Copy + Into<f32>>(src: &Source<'_, T>, size: u32, out: &mut [f32]) {
+/// Resizes, crops, clamps and normalises `src` into the CHW tensor `out`. Each output
+/// value sums its taps in order, first along x then along y.
+fn resample<T: Sample>(src: &Source<'_, T>, size: u32, out: &mut [f32]) {
     let (rw, rh) = resized_dims(src.width as u32, src.height as u32, size);
     let (left, top) = crop_offsets(src.width as u32, src.height as u32, size);
     let s = size as usize;
     let cols = axis_taps(src.width, rw as usize, left as usize, s);
     let rows = axis_taps(src.height, rh as usize, top as usize, s);
 
-    // Source rows the vertical pass reads, and the horizontal pass over just those rows and
-    // the cropped columns: `horiz[(row - row_lo) * s + x][c]`.
+    // The horizontal pass over just the source rows the vertical pass reads, and just the
+    // cropped columns: `horiz[(row - row_lo) * 3s + 3x + c]`.
     let row_lo = rows.iter().map(|t| t.first).min().unwrap_or(0);
     let row_hi = rows
         .iter()
         .map(|t| t.first + t.weights.len())
         .max()
         .unwrap_or(0);
-    let mut horiz = vec![[0f32; 3]; (row_hi - row_lo) * s];
-    for (r, line) in horiz.chunks_exact_mut(s).enumerate() {
-        let y = row_lo + r;
-        for (x, tap) in cols.iter().enumerate() {
+    let line = 3 * s;
+    let mut horiz = vec![0f32; (row_hi - row_lo) * line];
+    let mut rgb = vec![0f32; 3 * src.width];
+    for (r, dst) in horiz.chunks_exact_mut(line).enumerate() {
+        src.load_row(row_lo + r, &mut rgb);
+        for (tap, px) in cols.iter().zip(dst.chunks_exact_mut(3)) {
+            let taps = &rgb[3 * tap.first..3 * (tap.first + tap.weights.len())];
             let mut acc = [0f32; 3];
-            for (k, &w) in tap.weights.iter().enumerate() {
-                for (c, a) in acc.iter_mut().enumerate() {
-                    *a += w * src.value(tap.first + k, y, c);
-                }
+            for (&w, v) in tap.weights.iter().zip(taps.chunks_exact(3)) {
+                acc[0] += w * v[0];
+                acc[1] += w * v[1];
+                acc[2] += w * v[2];
             }
-            line[x] = acc;
+            px.copy_from_slice(&acc);
         }
     }
 
     let plane = s * s;
+    let mut acc = vec![0f32; line];
     for (y, tap) in rows.iter().enumerate() {
-        for x in 0..s {
-            let mut acc = [0f32; 3];
-            for (k, &w) in tap.weights.iter().enumerate() {
-                let v = horiz[(tap.first + k - row_lo) * s + x];
-                for c in 0..3 {
-                    acc[c] += w * v[c];
-                }
+        acc.fill(0.0);
+        for (k, &w) in tap.weights.iter().enumerate() {
+            let r = tap.first + k - row_lo;
+            for (a, &v) in acc.iter_mut().zip(&horiz[r * line..(r + 1) * line]) {
+                *a += w * v;
             }
+        }
+        for (x, px) in acc.chunks_exact(3).enumerate() {
             for c in 0..3 {
-                let v = acc[c].clamp(0.0, 1.0);
+                let v = px[c].clamp(0.0, 1.0);
                 out[c * plane + y * s + x] = (v - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
             }
         }
