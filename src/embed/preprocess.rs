@@ -22,7 +22,8 @@
 
 use crate::{Error, Result};
 use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader};
-use std::io::Cursor;
+use std::fs::File;
+use std::io::{BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// DINOv2's patch side in pixels.
@@ -102,14 +103,45 @@ pub fn pixel_to_patch(
 
 /// Reads an image's size from its header (before EXIF orientation) without decoding the
 /// pixels, refusing an unreadable file, a JPEG cut short, or an image whose shorter side is
-/// under [`PATCH_SIZE`]. Cheap enough to run on every image before any work starts.
+/// under [`PATCH_SIZE`]. Cheap enough to run on every image before any work starts: a JPEG
+/// whose last two bytes are its end-of-image marker is not read further (the decode checks
+/// it fully); any other JPEG is walked whole.
 pub fn check_header(path: &Path) -> Result<(u32, u32)> {
-    let bytes = read_bytes(path)?;
-    let (w, h) = reader(path, &bytes)?
+    let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
+    let reader = ImageReader::new(BufReader::new(file))
+        .with_guessed_format()
+        .map_err(|e| Error::io("read image", path, e))?;
+    if reader.format() == Some(ImageFormat::Jpeg)
+        && !ends_with_eoi(path)?
+        && !jpeg_is_complete(&read_bytes(path)?)
+    {
+        return Err(truncated_jpeg(path));
+    }
+    let (w, h) = reader
         .into_dimensions()
         .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))?;
     check_min_side(path, w, h)?;
     Ok((w, h))
+}
+
+/// Whether the file's last two bytes are FF D9.
+fn ends_with_eoi(path: &Path) -> Result<bool> {
+    let mut file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
+    let mut tail = [0u8; 2];
+    let io = |e| Error::io("read image", path, e);
+    if file.metadata().map_err(io)?.len() < 4 {
+        return Ok(false);
+    }
+    file.seek(SeekFrom::End(-2)).map_err(io)?;
+    file.read_exact(&mut tail).map_err(io)?;
+    Ok(tail == [0xFF, 0xD9])
+}
+
+fn truncated_jpeg(path: &Path) -> Error {
+    Error::format(
+        path,
+        "JPEG data ends before its end-of-image marker (a truncated file?)",
+    )
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
@@ -123,10 +155,7 @@ fn reader<'a>(path: &Path, bytes: &'a [u8]) -> Result<ImageReader<Cursor<&'a [u8
         .with_guessed_format()
         .map_err(|e| Error::io("read image", path, e))?;
     if reader.format() == Some(ImageFormat::Jpeg) && !jpeg_is_complete(bytes) {
-        return Err(Error::format(
-            path,
-            "JPEG data ends before its end-of-image marker (a truncated file?)",
-        ));
+        return Err(truncated_jpeg(path));
     }
     Ok(reader)
 }

@@ -457,7 +457,7 @@ fn exif_orientation_is_applied() {
 
 #[test]
 fn a_jpeg_is_complete_only_up_to_its_end_marker() {
-    use reefscout::embed::preprocess::jpeg_is_complete;
+    use reefscout::embed::preprocess::{check_header, jpeg_is_complete};
     let img = random_rgb8(&mut rng(6), 40, 30);
     // With an APP1 segment in front, as a camera writes one.
     let jpeg = jpeg_with_orientation(&img, 1);
@@ -482,4 +482,14 @@ fn a_jpeg_is_complete_only_up_to_its_end_marker() {
         err.contains("cut.jpg") && err.contains("end-of-image"),
         "{err}"
     );
+    // The up-front check finds it too, and passes a whole file with bytes after its end.
+    let err = check_header(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("cut.jpg") && err.contains("end-of-image"),
+        "{err}"
+    );
+    let path = dir.path().join("trailing.jpg");
+    std::fs::write(&path, &trailing).unwrap();
+    assert_eq!(check_header(&path).unwrap(), (40, 30));
+    assert_eq!(load_image(&path).unwrap().width(), 40);
 }
