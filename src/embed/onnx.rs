@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 /// The command that installs the runtime this crate is tested with.
-pub const INSTALL_HINT: &str = "install it with `python3 -m pip install onnxruntime==1.31.1`, or set ORT_DYLIB_PATH to a libonnxruntime.so";
+pub const INSTALL_HINT: &str = "install ONNX Runtime with `python3 -m pip install onnxruntime==1.31.1`, or set ORT_DYLIB_PATH to its libonnxruntime.so";
 
 /// The output read when a model has several.
 pub const OUTPUT_NAME: &str = "last_hidden_state";

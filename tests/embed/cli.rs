@@ -461,3 +461,24 @@ fn score_reads_a_store_written_by_embed() {
         );
     }
 }
+
+#[test]
+fn a_missing_onnx_runtime_is_one_line_that_says_how_to_install_it() {
+    let dir = tempdir();
+    let imgs = dir.path().join("imgs");
+    write_images(&imgs, 31, 1, 28, 28);
+    let out = dir.path().join("s.safetensors");
+    let missing = dir.path().join("no-libonnxruntime.so");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+        .args(["embed", "--model", s(&fixture("tokens_p.onnx"))])
+        .args(["--images", s(&imgs), "--out", s(&out), "--size", "28"])
+        .env("ORT_DYLIB_PATH", &missing)
+        .output()
+        .unwrap();
+    assert_refused(&o, "no-libonnxruntime.so", &out);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("python3 -m pip install onnxruntime==1.31.1"),
+        "{stderr}"
+    );
+}
