@@ -2,7 +2,9 @@
 
 mod cli;
 mod common;
+mod embed;
 mod gpu;
+mod pipeline;
 mod rewards;
 mod scoring;
 mod sites;

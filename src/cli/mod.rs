@@ -3,8 +3,11 @@
 
 pub mod bench;
 pub mod demo;
+pub mod embed;
 pub mod score;
+pub mod simulate;
 pub mod site;
+pub mod store;
 pub mod synth;
 
 use clap::{Parser, Subcommand};
@@ -20,25 +23,34 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run both synthetic sites, all three species and every policy; write curves.csv,
-    /// summary.json and one reward plot per site and species.
+    /// summary.json and per site and species a reward plot, a heatmap and a scatter.
     Demo(demo::DemoArgs),
+    /// Render a synthetic site as a site directory of imagery.
+    Synth(synth::SynthArgs),
+    /// Embed images with an ONNX DINOv2 model into a resumable patch-embedding store.
+    Embed(embed::EmbedArgs),
+    /// Inspect an embedding store.
+    Store(store::StoreArgs),
+    /// Work with site directories (site.toml, cameras.csv, labels, images).
+    Site(site::SiteArgs),
+    /// Replay every policy over a site directory and its embedding store.
+    Simulate(simulate::SimulateArgs),
     /// Score patch embeddings against class exemplars (safetensors in, safetensors out).
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
     Bench(bench::BenchArgs),
-    /// Work with site directories (site.toml, cameras.csv, labels, images).
-    Site(site::SiteArgs),
-    /// Render a synthetic site as a site directory of imagery.
-    Synth(synth::SynthArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Synth(args) => synth::run(&args),
+        Command::Embed(args) => embed::run(&args),
+        Command::Store(args) => store::run(&args),
+        Command::Site(args) => site::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
-        Command::Site(args) => site::run(&args),
-        Command::Synth(args) => synth::run(&args),
     }
 }

@@ -4,9 +4,8 @@
 //! truth for people or, with `--json`, for scripts.
 
 use crate::site::manifest::SiteDir;
-use crate::{Error, Result};
+use crate::Result;
 use serde::ser::{Serialize, SerializeMap, Serializer};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -206,38 +205,11 @@ impl Serialize for JsonSummary<'_> {
     }
 }
 
-/// The image names of an embedding store: the JSON array in its safetensors header's
-/// `__metadata__.images`. Reads only the header.
-///
-/// TODO: replace with the reader in `crate::store::file` once that lands.
+/// The image names of an embedding store, read through the memory-mapped store file.
 fn store_image_names(path: &Path) -> Result<Vec<String>> {
-    const MAX_HEADER: u64 = 100 << 20;
-    let bad = |why: String| Error::format(path, why);
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io("open", path, e))?;
-    let mut len = [0u8; 8];
-    file.read_exact(&mut len)
-        .map_err(|e| Error::io("read the safetensors header of", path, e))?;
-    let len = u64::from_le_bytes(len);
-    if len > MAX_HEADER {
-        return Err(bad(format!(
-            "safetensors header claims {len} bytes; not a store?"
-        )));
-    }
-    let mut header = vec![0u8; len as usize];
-    file.read_exact(&mut header)
-        .map_err(|e| Error::io("read the safetensors header of", path, e))?;
-    let header: serde_json::Value = serde_json::from_slice(&header)
-        .map_err(|e| bad(format!("safetensors header is not JSON: {e}")))?;
-    let images = header
-        .get("__metadata__")
-        .and_then(|m| m.get("images"))
-        .and_then(|v| v.as_str())
-        .ok_or_else(|| {
-            bad("safetensors metadata has no `images` entry (a JSON list of image names)".into())
-        })?;
-    serde_json::from_str(images).map_err(|e| {
-        bad(format!(
-            "metadata `images` is not a JSON list of names: {e}"
-        ))
-    })
+    Ok(crate::store::file::StoreFile::open(path)?
+        .meta()
+        .job
+        .images
+        .clone())
 }
