@@ -278,13 +278,26 @@ fn site_check_json_on_the_tiny_site() {
     assert!(text.contains("warning: species antillogorgia"), "{text}");
 }
 
-/// A safetensors file without tensors whose metadata lists `images`.
+/// A real (tiny) embedding store whose metadata lists `images`: one 14-px patch of d = 2 each.
 fn fake_store(path: &Path, images: &[&str]) {
-    let names = serde_json::to_string(images).unwrap();
-    let header = serde_json::json!({"__metadata__": {"images": names}}).to_string();
-    let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
-    bytes.extend_from_slice(header.as_bytes());
-    std::fs::write(path, bytes).unwrap();
+    use reefscout::store::file::{PartialStore, StoreDtype, StoreJob, StoreMeta};
+    let meta = StoreMeta {
+        job: StoreJob {
+            model: "test.onnx".into(),
+            model_sha256: "0".repeat(64),
+            size: 14,
+            patch_size: 14,
+            images: images.iter().map(|s| s.to_string()).collect(),
+            dtype: StoreDtype::F32,
+        },
+        grid_side: 1,
+        dim: 2,
+        cls: false,
+        registers: 0,
+    };
+    let mut store = PartialStore::create(path, meta).unwrap();
+    store.append(&vec![1.0; images.len() * 2]).unwrap();
+    store.finish().unwrap();
 }
 
 #[test]
