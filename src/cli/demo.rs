@@ -283,6 +283,13 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let out = run_demo(&cfg, engine.as_ref(), show)?;
+    for notice in out
+        .runs
+        .iter()
+        .filter_map(|r| r.short_sample_notice(cfg.sim.context.k))
+    {
+        eprintln!("{notice}");
+    }
     write_outputs(&cfg, &out, &cfg.out).with_context(|| "writing the demo's outputs")?;
     println!(
         "{}",

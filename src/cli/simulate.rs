@@ -281,6 +281,9 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let hard = hard_substrate_blocks(site, &cfg)?;
     let run = run_species(site, species, &hard, engine.as_ref(), &cfg, &|n| bar.inc(n))?;
     bar.finish_and_clear();
+    if let Some(notice) = run.short_sample_notice(cfg.context.k) {
+        eprintln!("{notice}");
+    }
 
     let out = &args.out;
     std::fs::create_dir_all(out).map_err(|e| Error::io("create directory", out, e))?;

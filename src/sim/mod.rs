@@ -168,6 +168,29 @@ pub struct SpeciesRun {
     pub maps: CellMaps,
 }
 
+impl SpeciesRun {
+    /// A notice when the clicked image had fewer than K non-target patches, so the initial
+    /// (and Fixed) context buffer is short, or empty and EC is blind. It happens when the
+    /// target threshold is low for the model: every patch of the image matches the clicks.
+    pub fn short_sample_notice(&self, k: usize) -> Option<String> {
+        let n = self.context_sample.len();
+        (n < k).then(|| {
+            format!(
+                "notice: {} {}: the clicked image {} has {n} non-target patches, so the initial \
+                 context buffer holds {n} of K = {k}{}",
+                self.site,
+                self.species,
+                self.clicks.image,
+                if n == 0 {
+                    " and the Fixed EC signal is zero everywhere; a higher σ_target helps"
+                } else {
+                    ""
+                }
+            )
+        })
+    }
+}
+
 /// What the Fixed buffer sees of each cell, from the centre sub-block of the cell's
 /// candidate image (the part of it that covers the cell): the target and context detections
 /// (patch counts after the argmax, what the planner follows) and the detection scores (the

@@ -627,7 +627,7 @@ fn colony_at(seed: u64, index: usize, c: &Colony, x: f32, y: f32, bg: Rgb) -> Hi
     }
 }
 
-/// Orbicella: a brown-green massive mound with a lobed outline, dome shading and a bumpy
+/// Orbicella: a tan-brown massive mound with a lobed outline, dome shading and a bumpy
 /// surface of corallites.
 fn mound(h: u64, dx: f32, dy: f32, r: f32, x: f32, y: f32) -> Option<Rgb> {
     let rho = (dx * dx + dy * dy).sqrt() / r;
@@ -643,7 +643,7 @@ fn mound(h: u64, dx: f32, dy: f32, r: f32, x: f32, y: f32) -> Option<Rgb> {
     }
     let q = rho / edge;
     let height = (1.0 - q * q).sqrt();
-    let base = lerp([0.47, 0.40, 0.20], [0.37, 0.42, 0.24], units(h, 2));
+    let base = lerp([0.72, 0.50, 0.24], [0.64, 0.44, 0.20], units(h, 2));
     let lobes = fbm(h ^ 1, x / 0.05, y / 0.05, 2);
     let bumps = worley(h ^ 2, x / 0.015, y / 0.015);
     let lit = -(dx + dy) / (1.414 * r * edge);

@@ -422,3 +422,28 @@ fn given_clicks_are_used_and_checked() {
         .to_string();
     assert!(err.contains("patch 81") && err.contains("81"), "{err}");
 }
+
+/// With σ_target = 0 every patch of positive cosine is target, so the clicked image has
+/// (almost) no non-target patches: the run says so instead of silently running a blind EC.
+#[test]
+fn a_short_initial_context_sample_is_reported() {
+    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
+    let site = small_site();
+    let mut cfg = SimConfig::new(site.store.dim());
+    cfg.trials = 1;
+    cfg.context.k = 10;
+    cfg.context.capacity = 20;
+    let hard = hard_substrate_blocks(site, &cfg).unwrap();
+    let engine = reefscout::score::cpu::CpuEngine::default();
+    let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
+    assert_eq!(run.context_sample.len(), 10);
+    assert!(run.short_sample_notice(10).is_none());
+    cfg.params.sigma = vec![0.0, 0.1];
+    let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
+    assert!(run.context_sample.len() < 10, "{:?}", run.context_sample);
+    let notice = run.short_sample_notice(10).expect("a notice");
+    assert!(
+        notice.contains("non-target patches") && notice.contains("K = 10"),
+        "{notice}"
+    );
+}
