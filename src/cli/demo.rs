@@ -40,6 +40,22 @@ pub struct DemoArgs {
     /// Sites to run (default: both).
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = SiteKind::ALL)]
     pub sites: Vec<SiteKind>,
+    #[command(flatten)]
+    pub survey: SurveyArgs,
+    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// Cells per side of each site's grid (the paper's sites: 30 over 20 m).
+    #[arg(long, default_value_t = 30)]
+    pub grid: usize,
+    /// Patches per side of each image (DINOv2 at 518 px: 37).
+    #[arg(long, default_value_t = 37)]
+    pub patch_side: usize,
+}
+
+/// The survey settings `demo` and `simulate` share: the context buffer and the stuck rule.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SurveyArgs {
     /// What a greedy trial boxed in by visited cells does.
     #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
     pub stuck: StuckRule,
@@ -52,15 +68,18 @@ pub struct DemoArgs {
     /// Target patches an observation needs to update a running buffer, τ.
     #[arg(long, default_value_t = 5)]
     pub tau: u32,
-    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
-    /// Cells per side of each site's grid (the paper's sites: 30 over 20 m).
-    #[arg(long, default_value_t = 30)]
-    pub grid: usize,
-    /// Patches per side of each image (DINOv2 at 518 px: 37).
-    #[arg(long, default_value_t = 37)]
-    pub patch_side: usize,
+}
+
+impl SurveyArgs {
+    /// Copies the settings into `cfg`.
+    pub fn apply(&self, cfg: &mut SimConfig) {
+        cfg.stuck = self.stuck;
+        cfg.context = ContextParams {
+            k: self.k,
+            capacity: self.capacity,
+            tau: self.tau,
+        };
+    }
 }
 
 /// The demo as a validated, typed configuration.
@@ -96,12 +115,7 @@ impl DemoArgs {
         let mut sim = SimConfig::new(self.dim);
         sim.seed = self.seed;
         sim.trials = self.trials;
-        sim.stuck = self.stuck;
-        sim.context = ContextParams {
-            k: self.k,
-            capacity: self.capacity,
-            tau: self.tau,
-        };
+        self.survey.apply(&mut sim);
         sim.validate()?;
         let sites = self
             .sites

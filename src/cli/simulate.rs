@@ -3,7 +3,7 @@
 //! raster supplies the ground truth, and the outputs match the demo's: `curves.csv`,
 //! `summary.json`, and per species a reward plot, a per-cell heatmap and the scatter.
 
-use crate::cli::demo::{run_json, TABLE_TIMES};
+use crate::cli::demo::{run_json, SurveyArgs, TABLE_TIMES};
 use crate::embed::preprocess::{load_image, pixel_to_patch};
 use crate::report::{self, write_atomic};
 use crate::score::backend::{make_engine, BackendChoice};
@@ -12,8 +12,8 @@ use crate::site::manifest::SiteDir;
 use crate::site::Site;
 use crate::store::file::StoreFile;
 use crate::survey::clicks::Clicks;
-use crate::survey::context::{ContextMode, ContextParams};
-use crate::survey::policy::{Signal, StuckRule};
+use crate::survey::context::ContextMode;
+use crate::survey::policy::Signal;
 use crate::{Error, Result};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -50,18 +50,8 @@ pub struct SimulateArgs {
     /// Master seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// What a greedy trial boxed in by visited cells does.
-    #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
-    pub stuck: StuckRule,
-    /// Context patches sampled per buffer update, K.
-    #[arg(long, default_value_t = 25)]
-    pub k: usize,
-    /// Context buffer capacity, M (a multiple of K).
-    #[arg(long, default_value_t = 200)]
-    pub capacity: usize,
-    /// Target patches an observation needs to update a running buffer, τ.
-    #[arg(long, default_value_t = 5)]
-    pub tau: u32,
+    #[command(flatten)]
+    pub survey: SurveyArgs,
     /// Thresholds σ_target,σ_context (the paper's, for DINOv2: 0.3,0.1). Other models need
     /// their own: the descriptor model's unrelated patches reach cosine 0.1 easily.
     #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
@@ -238,12 +228,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let mut cfg = SimConfig::new(1);
     cfg.seed = args.seed;
     cfg.trials = args.trials;
-    cfg.stuck = args.stuck;
-    cfg.context = ContextParams {
-        k: args.k,
-        capacity: args.capacity,
-        tau: args.tau,
-    };
+    args.survey.apply(&mut cfg);
     cfg.policies = parse_policies(&args.policies)?;
     cfg.params.sigma = args.sigma.clone();
     cfg.validate()?;

@@ -253,8 +253,8 @@ impl SiteDir {
         }
         let mut species: Vec<(u8, String)> = Vec::new();
         let mut named: HashMap<u8, String> = HashMap::new();
-        for (name, &v) in &gt.species {
-            let field = format!("ground_truth.species.{name}");
+        // Each label value names one species or habitat.
+        let mut claim = |field: String, v: i64| -> Result<u8> {
             let value = label_value(mp, &field, v)?;
             if let Some(other) = named.insert(value, field.clone()) {
                 return Err(bad(
@@ -263,20 +263,18 @@ impl SiteDir {
                     &format!("label value already used by {other}"),
                 ));
             }
-            species.push((value, name.clone()));
+            Ok(value)
+        };
+        for (name, &v) in &gt.species {
+            species.push((
+                claim(format!("ground_truth.species.{name}"), v)?,
+                name.clone(),
+            ));
         }
         species.sort();
         let mut habitat_labels: Vec<(String, u8)> = Vec::new();
         for (name, &v) in &gt.habitats {
-            let field = format!("ground_truth.habitats.{name}");
-            let value = label_value(mp, &field, v)?;
-            if let Some(other) = named.insert(value, field.clone()) {
-                return Err(bad(
-                    &field,
-                    &v,
-                    &format!("label value already used by {other}"),
-                ));
-            }
+            let value = claim(format!("ground_truth.habitats.{name}"), v)?;
             habitat_labels.push((name.clone(), value));
         }
         habitat_labels.sort_by_key(|&(_, v)| v);

@@ -310,18 +310,24 @@ fn capacity_zero_buffer_stays_empty() {
     assert!(buf.exemplars().is_empty());
 }
 
+/// The small site with K = 10, M = 20, and its hard-substrate counts.
+fn small_run_setup() -> (&'static Site, reefscout::sim::SimConfig, Vec<u32>) {
+    let site = small_site();
+    let mut cfg = reefscout::sim::SimConfig::new(site.store.dim());
+    cfg.context.k = 10;
+    cfg.context.capacity = 20;
+    let hard = reefscout::sim::hard_substrate_blocks(site, &cfg).unwrap();
+    (site, cfg, hard)
+}
+
 /// The per-cell maps are the exact (f64 reference) target and context counts of each cell's
 /// candidate image's centre sub-block, against the clicked target and the Fixed buffer.
 #[test]
 fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
     use reefscout::score::{reference, ExemplarSet, Job};
-    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
-    let site = small_site();
-    let mut cfg = SimConfig::new(site.store.dim());
+    use reefscout::sim::run_species;
+    let (site, mut cfg, hard) = small_run_setup();
     cfg.trials = 2;
-    cfg.context.k = 10;
-    cfg.context.capacity = 20;
-    let hard = hard_substrate_blocks(site, &cfg).unwrap();
     let engine = reefscout::score::cpu::CpuEngine::default();
     for species in 0..site.species.len() {
         let run = run_species(site, species, &hard, &engine, &cfg, &|_| {}).unwrap();
@@ -397,14 +403,10 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
 /// Given clicks replace the simulated ones; clicks naming a missing patch are refused.
 #[test]
 fn given_clicks_are_used_and_checked() {
-    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
+    use reefscout::sim::run_species;
     use reefscout::survey::clicks::Clicks;
-    let site = small_site();
-    let mut cfg = SimConfig::new(site.store.dim());
+    let (site, mut cfg, hard) = small_run_setup();
     cfg.trials = 1;
-    cfg.context.k = 10;
-    cfg.context.capacity = 20;
-    let hard = hard_substrate_blocks(site, &cfg).unwrap();
     let engine = reefscout::score::cpu::CpuEngine::default();
     let given = Clicks {
         image: 5,
@@ -427,13 +429,9 @@ fn given_clicks_are_used_and_checked() {
 /// (almost) no non-target patches: the run says so instead of silently running a blind EC.
 #[test]
 fn a_short_initial_context_sample_is_reported() {
-    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
-    let site = small_site();
-    let mut cfg = SimConfig::new(site.store.dim());
+    use reefscout::sim::run_species;
+    let (site, mut cfg, hard) = small_run_setup();
     cfg.trials = 1;
-    cfg.context.k = 10;
-    cfg.context.capacity = 20;
-    let hard = hard_substrate_blocks(site, &cfg).unwrap();
     let engine = reefscout::score::cpu::CpuEngine::default();
     let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
     assert_eq!(run.context_sample.len(), 10);
