@@ -116,11 +116,15 @@ pub fn run(args: &EmbedArgs) -> anyhow::Result<()> {
         .describe()
     );
     println!(
-        "embedded {} images in {:.2} s: {:.2} images/s end to end, {:.2} images/s in the model (batch {}, {} intra-op threads){}",
+        "embedded {} images in {:.2} s: {:.2} images/s end to end, {:.2} images/s in the model{} (batch {}, {} intra-op threads){}",
         summary.embedded,
         summary.elapsed.as_secs_f64(),
         summary.images_per_s(),
         summary.model_images_per_s(),
+        summary
+            .steady_model_images_per_s()
+            .map(|r| format!(", {r:.2} after the first batch"))
+            .unwrap_or_default(),
         summary.batch,
         summary.intra_threads,
         if summary.resumed_from > 0 {

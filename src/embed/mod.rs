@@ -156,6 +156,10 @@ pub struct EmbedSummary {
     pub elapsed: Duration,
     /// Time spent inside ONNX Runtime.
     pub model_time: Duration,
+    /// Images and model time after the first batch, whose run includes ONNX Runtime's
+    /// one-off warm-up (what a steady-state comparison with another runner should use).
+    pub steady_images: usize,
+    pub steady_model_time: Duration,
     pub batch: usize,
     pub intra_threads: usize,
     /// Notices printed along the way (a partial that could not be resumed, a batch override).
@@ -170,6 +174,11 @@ impl EmbedSummary {
     /// Images per second inside the model alone.
     pub fn model_images_per_s(&self) -> f64 {
         self.embedded as f64 / self.model_time.as_secs_f64().max(1e-9)
+    }
+    /// Images per second inside the model after the first batch, if there was more than one.
+    pub fn steady_model_images_per_s(&self) -> Option<f64> {
+        (self.steady_images > 0)
+            .then(|| self.steady_images as f64 / self.steady_model_time.as_secs_f64().max(1e-9))
     }
 }
 
@@ -266,6 +275,7 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
     let bar = progress_bar(cfg.progress, n as u64, start as u64);
     let began = Instant::now();
     let mut model_time = Duration::ZERO;
+    let (mut steady_images, mut steady_model_time) = (0, Duration::ZERO);
     let per_image = 3 * size * size;
 
     std::thread::scope(|scope| -> Result<()> {
@@ -294,7 +304,12 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
             let b = msg?;
             let t0 = Instant::now();
             let tokens = model.run(&b.pixels, b.count)?;
-            model_time += t0.elapsed();
+            let took = t0.elapsed();
+            if model_time > Duration::ZERO {
+                steady_images += b.count;
+                steady_model_time += took;
+            }
+            model_time += took;
             let p = match store.as_mut() {
                 Some(p) => {
                     let m = p.meta();
@@ -348,6 +363,8 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         embedded: n - start,
         elapsed: began.elapsed(),
         model_time,
+        steady_images,
+        steady_model_time,
         batch,
         intra_threads: model.intra_threads,
         notices,
