@@ -51,6 +51,10 @@ pub struct DemoArgs {
     /// Patches per side of each image (DINOv2 at 518 px: 37).
     #[arg(long, default_value_t = 37)]
     pub patch_side: usize,
+    /// Skip the rendered-imagery site (the sparse site rendered as JPEGs, embedded by the
+    /// bundled descriptor model through ONNX Runtime, then replayed).
+    #[arg(long)]
+    pub no_imagery: bool,
 }
 
 /// The survey settings `demo` and `simulate` share: the context buffer and the stuck rule.
@@ -88,6 +92,8 @@ pub struct DemoConfig {
     pub out: PathBuf,
     pub sites: Vec<SyntheticSpec>,
     pub sim: SimConfig,
+    /// Render, embed and replay the small imagery site too.
+    pub imagery: bool,
 }
 
 impl DemoArgs {
@@ -132,6 +138,7 @@ impl DemoArgs {
             out: self.out.clone(),
             sites,
             sim,
+            imagery: !self.no_imagery,
         })
     }
 }
@@ -142,6 +149,10 @@ pub struct DemoOutput {
     pub runs: Vec<SpeciesRun>,
     pub wall_s: f64,
     pub engine: String,
+    /// The imagery site's orthomosaic thumbnail, for its heatmaps.
+    pub thumbnail: Option<image::RgbImage>,
+    /// What the imagery part did, or why it was skipped.
+    pub imagery: serde_json::Value,
 }
 
 impl DemoOutput {
@@ -157,7 +168,17 @@ pub fn run_demo(
     show_progress: bool,
 ) -> crate::Result<DemoOutput> {
     let start = Instant::now();
-    let steps: u64 = cfg.sites.iter().map(|s| (s.grid * s.grid * 3) as u64).sum();
+    let imagery_steps = if cfg.imagery {
+        (IMAGERY_GRID * IMAGERY_GRID * 3) as u64
+    } else {
+        0
+    };
+    let steps: u64 = cfg
+        .sites
+        .iter()
+        .map(|s| (s.grid * s.grid * 3) as u64)
+        .sum::<u64>()
+        + imagery_steps;
     let bar = if show_progress {
         ProgressBar::new(steps)
     } else {
@@ -187,11 +208,113 @@ pub fn run_demo(
             )?);
         }
     }
+    let (mut thumbnail, mut imagery) = (None, serde_json::Value::Null);
+    if cfg.imagery {
+        bar.set_message(format!("{IMAGERY_SITE}: rendering"));
+        match crate::embed::onnx::find_onnxruntime() {
+            Err(e) => {
+                imagery = serde_json::json!({"skipped": e.to_string()});
+            }
+            Ok(_) => {
+                let part = run_imagery(&cfg.out.join(IMAGERY_SITE), cfg, engine, &|n| bar.inc(n))?;
+                runs.extend(part.runs);
+                thumbnail = part.thumbnail;
+                imagery = part.summary;
+            }
+        }
+    }
     bar.finish_and_clear();
     Ok(DemoOutput {
         runs,
         wall_s: start.elapsed().as_secs_f64(),
         engine: engine.describe(),
+        thumbnail,
+        imagery,
+    })
+}
+
+/// The imagery site's name in the outputs.
+pub const IMAGERY_SITE: &str = "rendered-sparse";
+/// Its grid (15×15 cells over 10 m) and image side (252 px, 18×18 patches): small enough to
+/// render, embed and replay in seconds.
+pub const IMAGERY_GRID: usize = 15;
+const IMAGERY_SITE_M: f64 = 10.0;
+const IMAGERY_PX: usize = 252;
+/// Thresholds for the descriptor model, whose cosines run higher than DINOv2's.
+pub const DESCRIPTOR_SIGMA: [f32; 2] = [0.5, 0.5];
+/// The descriptor model of `assets/`, bundled so the demo needs no files beside the binary.
+static DESCRIPTOR_ONNX: &[u8] = include_bytes!("../../assets/descriptor.onnx");
+
+struct ImageryPart {
+    runs: Vec<SpeciesRun>,
+    thumbnail: Option<image::RgbImage>,
+    summary: serde_json::Value,
+}
+
+/// Renders the sparse site as imagery into `dir`, embeds it with the descriptor model and
+/// runs every species on it: images → embeddings → scores → decisions → rewards, end to end.
+fn run_imagery(
+    dir: &Path,
+    cfg: &DemoConfig,
+    engine: &dyn ScoreEngine,
+    progress: &dyn Fn(u64),
+) -> crate::Result<ImageryPart> {
+    use crate::embed::EmbedConfig;
+    use crate::site::render::{render_site, RenderSpec};
+    use crate::store::file::StoreDtype;
+    let start = Instant::now();
+    let spec = RenderSpec {
+        seed: cfg.sim.seed,
+        grid: IMAGERY_GRID,
+        site_m: IMAGERY_SITE_M,
+        image_px: IMAGERY_PX,
+        ..RenderSpec::new(SiteKind::Sparse)
+    };
+    let site_dir = dir.join("site");
+    render_site(&spec, &site_dir)?;
+    let model = dir.join("descriptor.onnx");
+    write_atomic(&model, DESCRIPTOR_ONNX)?;
+    let embedded = crate::embed::run(
+        &EmbedConfig {
+            model,
+            images: site_dir.join("images"),
+            out: site_dir.join(crate::site::manifest::DEFAULT_STORE),
+            batch: 8,
+            size: IMAGERY_PX as u32,
+            dtype: StoreDtype::F32,
+            progress: false,
+        },
+        &mut |_| {},
+    )?;
+    let mut loaded = crate::cli::simulate::load_site(&site_dir)?;
+    loaded.site.name = IMAGERY_SITE.to_string();
+    let site = &loaded.site;
+    let mut sim = cfg.sim.clone();
+    sim.params.sigma = DESCRIPTOR_SIGMA.to_vec();
+    sim.params.epsilon = crate::score::ScoreParams::epsilon_for_dim(site.store.dim());
+    let hard = hard_substrate_blocks(site, &sim)?;
+    let runs = (0..site.species.len())
+        .map(|species| run_species(site, species, &hard, engine, &sim, progress))
+        .collect::<crate::Result<Vec<_>>>()?;
+    let meta = loaded.store.meta();
+    let summary = serde_json::json!({
+        "site": IMAGERY_SITE,
+        "dir": site_dir.display().to_string(),
+        "grid": IMAGERY_GRID,
+        "site_m": IMAGERY_SITE_M,
+        "image_px": IMAGERY_PX,
+        "model": meta.job.model,
+        "model_sha256": meta.job.model_sha256,
+        "dim": meta.dim,
+        "patches_per_image": meta.patches(),
+        "sigma": sim.params.sigma,
+        "embed_images_per_s": embedded.images_per_s(),
+        "wall_s": start.elapsed().as_secs_f64(),
+    });
+    Ok(ImageryPart {
+        runs,
+        thumbnail: loaded.thumbnail,
+        summary,
     })
 }
 
@@ -259,6 +382,7 @@ pub fn summary_json(
         "clicks": {"clicks": sim.clicks.clicks, "min_cover": sim.clicks.min_cover, "richest": sim.clicks.richest},
         "weights": sim.weights,
         "stuck": sim.stuck,
+        "imagery": out.imagery,
         "runs": runs,
     })
 }
@@ -277,12 +401,8 @@ pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::R
         let title = format!("{} site: {}", run.site, run.species);
         let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
         report::plot::write_reward_plot(&path, &run.curves, &title)?;
-        let grid = cfg
-            .sites
-            .iter()
-            .find(|s| s.kind.name() == run.site)
-            .map_or((0, 0), |s| (s.grid, s.grid));
-        fits.push(report::heatmap::write_cell_figures(dir, run, grid, None)?);
+        let thumbnail = out.thumbnail.as_ref().filter(|_| run.site == IMAGERY_SITE);
+        fits.push(report::heatmap::write_cell_figures(dir, run, thumbnail)?);
     }
     let json =
         serde_json::to_string_pretty(&summary_json(cfg, out, &fits)).expect("JSON of plain values");
@@ -297,6 +417,9 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let out = run_demo(&cfg, engine.as_ref(), show)?;
+    if let Some(why) = out.imagery.get("skipped").and_then(|v| v.as_str()) {
+        eprintln!("notice: skipping the rendered-imagery site: {why}");
+    }
     for notice in out
         .runs
         .iter()

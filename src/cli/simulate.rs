@@ -282,12 +282,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         &run.curves,
         &title,
     )?;
-    let fit = report::heatmap::write_cell_figures(
-        out,
-        &run,
-        (site.grid.rows, site.grid.cols),
-        loaded.thumbnail.as_ref(),
-    )?;
+    let fit = report::heatmap::write_cell_figures(out, &run, loaded.thumbnail.as_ref())?;
     let wall_s = start.elapsed().as_secs_f64();
     let summary = serde_json::json!({
         "reefscout": env!("CARGO_PKG_VERSION"),

@@ -330,7 +330,6 @@ pub fn scatter_png(
 pub fn write_cell_figures(
     dir: &Path,
     run: &SpeciesRun,
-    grid: (usize, usize),
     thumbnail: Option<&RgbImage>,
 ) -> crate::Result<Option<Fit>> {
     let maps = &run.maps;
@@ -341,8 +340,8 @@ pub fn write_cell_figures(
     let title = format!("{} site: {}", run.site, run.species);
     let fig = CellFigure {
         title: &title,
-        rows: grid.0,
-        cols: grid.1,
+        rows: maps.rows,
+        cols: maps.cols,
         thumbnail,
         layers: vec![
             Layer {

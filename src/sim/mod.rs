@@ -198,6 +198,9 @@ impl SpeciesRun {
 /// for both). These feed the paper's per-cell heatmaps and its monotonicity scatter.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct CellMaps {
+    /// The grid the per-cell vectors are laid out on, row-major.
+    pub rows: usize,
+    pub cols: usize,
     pub target: Vec<u32>,
     pub context: Vec<u32>,
     pub target_score: Vec<f64>,
@@ -634,7 +637,11 @@ pub fn run_species(
     // The per-cell maps under the Fixed buffer.
     let all: Vec<(u32, u32)> = (0..images as u32).map(|i| (0, i)).collect();
     exp.ensure_pairs(&all)?;
-    let mut maps = CellMaps::default();
+    let mut maps = CellMaps {
+        rows: grid.rows,
+        cols: grid.cols,
+        ..CellMaps::default()
+    };
     for cell in 0..cells {
         let image = site.candidate[cell];
         let obs = match &fixed[image] {

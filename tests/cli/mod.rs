@@ -113,12 +113,19 @@ fn demo_curves_csv_has_the_header_rows_and_names() {
             .or_default()
             .push(f);
     }
-    let want: BTreeSet<(String, String, String, String)> = SPECIES
+    // The sparse site, and the rendered-imagery site where ONNX Runtime was found.
+    let sites: &[&str] = if curves.keys().any(|k| k.0 == "rendered-sparse") {
+        &["sparse", "rendered-sparse"]
+    } else {
+        &["sparse"]
+    };
+    let want: BTreeSet<(String, String, String, String)> = sites
         .iter()
-        .flat_map(|s| {
+        .flat_map(|&site| SPECIES.iter().map(move |s| (site, s)))
+        .flat_map(|(site, s)| {
             CONFIGS
                 .iter()
-                .map(move |(p, c)| ("sparse".into(), s.to_string(), p.to_string(), c.to_string()))
+                .map(move |(p, c)| (site.into(), s.to_string(), p.to_string(), c.to_string()))
         })
         .collect();
     let got: BTreeSet<_> = curves.keys().cloned().collect();
@@ -160,18 +167,29 @@ fn demo_writes_summary_json_and_pngs() {
     assert_eq!(json["dim"], 16);
     assert_eq!(json["sites"], serde_json::json!(["sparse"]));
     let runs = json["runs"].as_array().expect("runs is an array");
-    assert_eq!(runs.len(), 3, "one run per species");
-    for (run, species) in runs.iter().zip(SPECIES) {
-        assert_eq!(run["site"], "sparse");
-        assert_eq!(run["species"], species);
-        assert_eq!(run["curves"].as_array().map(Vec::len), Some(CONFIGS.len()));
+    // The sparse site, then (where ONNX Runtime is found) the rendered-imagery site.
+    let imagery = json["imagery"]["skipped"].is_null();
+    if !imagery {
+        assert!(std::env::var_os("CI").is_none(), "imagery skipped under CI");
     }
-    for (run, species) in runs.iter().zip(SPECIES) {
+    let sites: &[&str] = if imagery {
+        &["sparse", "rendered-sparse"]
+    } else {
+        &["sparse"]
+    };
+    assert_eq!(runs.len(), 3 * sites.len(), "one run per site and species");
+    for (k, run) in runs.iter().enumerate() {
+        let (site, species) = (sites[k / 3], SPECIES[k % 3]);
+        assert_eq!(
+            (run["site"].as_str(), run["species"].as_str()),
+            (Some(site), Some(species))
+        );
+        assert_eq!(run["curves"].as_array().map(Vec::len), Some(CONFIGS.len()));
         for kind in ["reward", "heatmap", "scatter"] {
-            let png = read(&out.join(format!("{kind}_sparse_{species}.png")));
+            let png = read(&out.join(format!("{kind}_{site}_{species}.png")));
             assert!(
                 png.len() > 1000,
-                "{kind} {species}: PNG of {} bytes",
+                "{kind} {site} {species}: PNG of {} bytes",
                 png.len()
             );
             assert_eq!(
@@ -181,8 +199,20 @@ fn demo_writes_summary_json_and_pngs() {
             );
         }
         let fit = &run["monotonicity"];
-        assert!(fit["slope"].is_number(), "{species}: {fit}");
-        assert_eq!(fit["n"], 12 * 12, "{species}: one point per cell");
+        let cells = if site == "sparse" { 12 * 12 } else { 15 * 15 };
+        assert!(fit["slope"].is_number(), "{site} {species}: {fit}");
+        assert_eq!(fit["n"], cells, "{site} {species}: one point per cell");
+    }
+    if imagery {
+        assert_eq!(json["imagery"]["dim"], 48);
+        assert_eq!(json["imagery"]["patches_per_image"], 18 * 18);
+        // The rendered site's heatmaps carry its orthomosaic: four panels, not three.
+        let h = image::open(out.join("heatmap_rendered-sparse_gorgonia.png")).unwrap();
+        let s = image::open(out.join("heatmap_sparse_gorgonia.png")).unwrap();
+        assert!(h.width() > s.width(), "{} vs {}", h.width(), s.width());
+        assert!(out
+            .join("rendered-sparse/site/embeddings.safetensors")
+            .is_file());
     }
     // No temp files are left behind by the atomic writes.
     let names: Vec<String> = std::fs::read_dir(out)
@@ -190,11 +220,11 @@ fn demo_writes_summary_json_and_pngs() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
-    // Quiet on a non-terminal: nothing on stderr; the table on stdout.
+    // Quiet on a non-terminal: nothing on stderr but notices; the table on stdout.
+    let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
-        o.stderr.is_empty(),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
+        stderr.lines().all(|l| l.starts_with("notice: ")),
+        "{stderr}"
     );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("target+ec"), "{stdout}");
@@ -247,7 +277,19 @@ fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
     let dir = tempdir();
     let (_, o) = demo_on(dir.path(), 0, "auto");
     let stderr = String::from_utf8_lossy(&o.stderr);
-    // lavapipe is the only adapter in CI: auto falls back to the CPU engine and says so once.
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.starts_with("notice:"), "{stderr}");
+    // lavapipe is the only adapter in CI: auto falls back to the CPU engine and says so once
+    // (other notices are about the runs, e.g. a short context buffer on the imagery site).
+    let backend: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("adapter") || l.contains("backend"))
+        .collect();
+    assert_eq!(backend.len(), 1, "{stderr}");
+    assert!(
+        backend[0].starts_with("notice: no hardware GPU adapter"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.lines().all(|l| l.starts_with("notice: ")),
+        "{stderr}"
+    );
 }
