@@ -8,56 +8,17 @@
 // max), rows past the end of a task to its last row (never written).
 //
 // At the end of a class each invocation's per-row max goes through workgroup memory to
-// invocation `row`, which owns that row's decision (Eq. 5–7, ties to the lower class) and
-// its `near` flag, exactly as in score_regtile.wgsl. Output code = class | near << 8.
-
-struct Params {
-    task_base: u32,
-    dim4: u32,
-    epsilon: f32,
-    _pad: u32,
-}
-
-struct Task {
-    row_start: u32,
-    rows: u32,
-    out_start: u32,
-    class_base: u32,
-    n_classes: u32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
-}
-
-struct ClassRange {
-    lo: u32,
-    hi: u32,
-    sigma: f32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> patches: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> inv_norms: array<f32>;
-@group(0) @binding(3) var<storage, read> exemplars: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> tasks: array<Task>;
-@group(0) @binding(5) var<storage, read> ranges: array<ClassRange>;
-@group(0) @binding(6) var<storage, read_write> scores: array<f32>;
-@group(0) @binding(7) var<storage, read_write> codes: array<u32>;
+// invocation `row`, which owns that row's decision: `step` and `store_decision` of
+// score_common.wgsl, which is prepended to this file (structs, bindings, Eq. 5–7).
 
 const BM: u32 = 64u;  // rows per workgroup
 const BN: u32 = 32u;  // exemplar columns per tile
 const BK4: u32 = 4u;  // vec4s of the shared dimension per stage (16 floats)
 const TC: u32 = 8u;   // column groups
-const NEG_MAX: f32 = -3.4028235e38;
 
 var<workgroup> xs: array<vec4<f32>, 256>; // [BM][BK4]
 var<workgroup> qs: array<vec4<f32>, 128>; // [BN][BK4]
 var<workgroup> red: array<f32, 512>;      // [BM][TC]
-
-fn hmax(v: vec4<f32>) -> f32 {
-    return max(max(v.x, v.y), max(v.z, v.w));
-}
 
 @compute @workgroup_size(128)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
@@ -74,10 +35,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let tc = li % TC;
 
     // The decision of row `li` (invocations 0..BM own one row each).
-    var best = 0.0;
-    var runner = 0.0;
-    var cls = 0u;
-    var near = 0u;
+    var d = Decision(0.0, 0.0, 0u, 0u);
     let own_row = task.row_start + min(first + li % BM, last);
     let own_inv = inv_norms[own_row];
 
@@ -129,24 +87,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                 mx = max(mx, red[li * TC + t]);
             }
             let s = select(mx * own_inv, 0.0, rg.lo >= rg.hi);
-            if (abs(s - rg.sigma) <= eps) {
-                near = 1u;
-            }
-            let th = select(0.0, s, s >= rg.sigma);
-            if (th > best) {
-                runner = best;
-                best = th;
-                cls = c + 1u;
-            } else if (th > runner) {
-                runner = th;
-            }
+            step(&d, s, rg.sigma, c + 1u, eps);
         }
     }
     if (li < BM && first + li < task.rows) {
-        if (runner > 0.0 && best - runner <= eps) {
-            near = 1u;
-        }
-        scores[task.out_start + first + li] = best;
-        codes[task.out_start + first + li] = cls | (near << 8u);
+        store_decision(d, task.out_start + first + li, eps);
     }
 }

@@ -7,56 +7,18 @@
 // column groups of a row group are 8 adjacent lanes of one subgroup whatever the mapping
 // from local index to lane. The host picks this kernel only where every subgroup size
 // lies in 8..=128 and divides the workgroup of 128. After the butterfly, lane tc < 4 of
-// a row group owns row tr + 16·tc and its decision (Eq. 5–7, ties to the lower class).
-// Output code = class | near << 8. (naga 30 takes subgroup builtins without an `enable`
-// directive, gated by the device's SUBGROUP feature, and refuses `enable subgroups;`.)
-
-struct Params {
-    task_base: u32,
-    dim4: u32,
-    epsilon: f32,
-    _pad: u32,
-}
-
-struct Task {
-    row_start: u32,
-    rows: u32,
-    out_start: u32,
-    class_base: u32,
-    n_classes: u32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
-}
-
-struct ClassRange {
-    lo: u32,
-    hi: u32,
-    sigma: f32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> params: Params;
-@group(0) @binding(1) var<storage, read> patches: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> inv_norms: array<f32>;
-@group(0) @binding(3) var<storage, read> exemplars: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> tasks: array<Task>;
-@group(0) @binding(5) var<storage, read> ranges: array<ClassRange>;
-@group(0) @binding(6) var<storage, read_write> scores: array<f32>;
-@group(0) @binding(7) var<storage, read_write> codes: array<u32>;
+// a row group owns row tr + 16·tc and its decision (`step` and `store_decision` of
+// score_common.wgsl, which is prepended to this file). (naga 30 takes subgroup builtins
+// without an `enable` directive, gated by the device's SUBGROUP feature, and refuses
+// `enable subgroups;`.)
 
 const BM: u32 = 64u;  // rows per workgroup
 const BN: u32 = 32u;  // exemplar columns per tile
 const BK4: u32 = 4u;  // vec4s of the shared dimension per stage (16 floats)
 const TC: u32 = 8u;   // column groups
-const NEG_MAX: f32 = -3.4028235e38;
 
 var<workgroup> xs: array<vec4<f32>, 256>; // [BM][BK4]
 var<workgroup> qs: array<vec4<f32>, 128>; // [BN][BK4]
-
-fn hmax(v: vec4<f32>) -> f32 {
-    return max(max(v.x, v.y), max(v.z, v.w));
-}
 
 @compute @workgroup_size(128)
 fn main(
@@ -79,10 +41,7 @@ fn main(
     let tr = sg * (sg_size / TC) + lane / TC;
     let own = tr + 16u * tc; // the row whose decision this lane owns, where tc < 4
 
-    var best = 0.0;
-    var runner = 0.0;
-    var cls = 0u;
-    var near = 0u;
+    var d = Decision(0.0, 0.0, 0u, 0u);
     let own_row = task.row_start + min(first + own % BM, last);
     let own_inv = inv_norms[own_row];
 
@@ -128,24 +87,10 @@ fn main(
         if (tc < 4u) {
             let mx = m[tc];
             let s = select(mx * own_inv, 0.0, rg.lo >= rg.hi);
-            if (abs(s - rg.sigma) <= eps) {
-                near = 1u;
-            }
-            let th = select(0.0, s, s >= rg.sigma);
-            if (th > best) {
-                runner = best;
-                best = th;
-                cls = c + 1u;
-            } else if (th > runner) {
-                runner = th;
-            }
+            step(&d, s, rg.sigma, c + 1u, eps);
         }
     }
     if (tc < 4u && first + own < task.rows) {
-        if (runner > 0.0 && best - runner <= eps) {
-            near = 1u;
-        }
-        scores[task.out_start + first + own] = best;
-        codes[task.out_start + first + own] = cls | (near << 8u);
+        store_decision(d, task.out_start + first + own, eps);
     }
 }

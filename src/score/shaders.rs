@@ -1,6 +1,12 @@
 //! The WGSL sources of the GPU engine, one file per kernel in `shaders/`, compiled into the
 //! binary with `include_str!` and looked up by [`Kernel`], so the engine and the naga test
-//! below see exactly the same text.
+//! below see exactly the same text. The score kernels share one prelude,
+//! `score_common.wgsl` (the bound layout and the per-patch decision), prepended to each.
+
+/// The file of the prelude shared by the score kernels.
+pub const SCORE_COMMON_FILE: &str = "score_common.wgsl";
+/// The prelude shared by the score kernels: structs, bindings, `step` and `store_decision`.
+pub const SCORE_COMMON: &str = include_str!("../../shaders/score_common.wgsl");
 
 /// Every compute kernel of the GPU engine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -34,12 +40,26 @@ impl Kernel {
         }
     }
 
-    /// The WGSL source.
+    /// Whether [`SCORE_COMMON`] is prepended to the kernel's file.
+    pub fn uses_common(self) -> bool {
+        self != Kernel::Counts
+    }
+
+    /// The WGSL source: the kernel's file, after [`SCORE_COMMON`] for the score kernels.
     pub fn source(self) -> &'static str {
+        macro_rules! with_common {
+            ($file:literal) => {
+                concat!(
+                    include_str!("../../shaders/score_common.wgsl"),
+                    "\n",
+                    include_str!($file)
+                )
+            };
+        }
         match self {
-            Kernel::ScoreRegTile => include_str!("../../shaders/score_regtile.wgsl"),
-            Kernel::ScoreTiled => include_str!("../../shaders/score_tiled.wgsl"),
-            Kernel::ScoreTiledSubgroup => include_str!("../../shaders/score_tiled_sg.wgsl"),
+            Kernel::ScoreRegTile => with_common!("../../shaders/score_regtile.wgsl"),
+            Kernel::ScoreTiled => with_common!("../../shaders/score_tiled.wgsl"),
+            Kernel::ScoreTiledSubgroup => with_common!("../../shaders/score_tiled_sg.wgsl"),
             Kernel::Counts => include_str!("../../shaders/counts.wgsl"),
         }
     }
@@ -70,8 +90,9 @@ mod tests {
         }
     }
 
-    /// Every `.wgsl` file on disk is a kernel here, and validates, so a new file cannot be
-    /// left out of the enum (and so of this test).
+    /// Every `.wgsl` file on disk is a kernel here (or the score kernels' prelude), and its
+    /// kernel's source is exactly the file (after the prelude), so a new file cannot be left
+    /// out of the enum (and so of the naga test).
     #[test]
     fn every_wgsl_file_is_a_kernel_and_validates() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
@@ -83,12 +104,30 @@ mod tests {
             }
             let name = path.file_name().unwrap().to_string_lossy().to_string();
             let src = std::fs::read_to_string(&path).expect("read shader");
+            if name == super::SCORE_COMMON_FILE {
+                assert_eq!(
+                    super::SCORE_COMMON,
+                    src,
+                    "{name} differs from its include_str!"
+                );
+                validate(&name, &src);
+                continue;
+            }
             let kernel = Kernel::ALL
                 .iter()
                 .find(|k| k.file() == name)
                 .unwrap_or_else(|| panic!("{name} has no Kernel entry"));
-            assert_eq!(kernel.source(), src, "{name} differs from its include_str!");
-            validate(&name, &src);
+            let want = if kernel.uses_common() {
+                format!("{}\n{src}", super::SCORE_COMMON)
+            } else {
+                src
+            };
+            assert_eq!(
+                kernel.source(),
+                want,
+                "{name} differs from its include_str!"
+            );
+            validate(&name, &want);
             seen += 1;
         }
         assert_eq!(seen, Kernel::ALL.len());
