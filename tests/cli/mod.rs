@@ -5,7 +5,7 @@
 //! Each demo run is one sparse site on a 12×12 grid with 25×25 patches at d=16 and 2
 //! trials (about a second); the seed-0 run is shared by the tests that only read its outputs.
 
-use crate::common::{reefscout, tempdir};
+use crate::common::{reefscout, tempdir, CONFIGS};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -14,18 +14,6 @@ use tempfile::TempDir;
 
 const HEADER: &str = "site,species,policy,context,time_pct,mean_pct,std_pct,trials";
 const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];
-const CONFIGS: [(&str, &str); 10] = [
-    ("lawnmower", "none"),
-    ("target", "fixed"),
-    ("target", "running"),
-    ("ec", "fixed"),
-    ("ec", "running"),
-    ("target+ec", "fixed"),
-    ("target+ec", "running"),
-    ("segmentation", "none"),
-    ("segmentation+target", "fixed"),
-    ("segmentation+target", "running"),
-];
 const TRIALS: &str = "2";
 
 /// Runs the demo into `dir/out` and returns the output directory and the process output.

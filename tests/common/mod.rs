@@ -5,6 +5,21 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Every (policy, context) configuration a species run reports, in `curves.csv`'s names:
+/// the lawnmower and each greedy signal, with both buffers where it uses one.
+pub const CONFIGS: [(&str, &str); 10] = [
+    ("lawnmower", "none"),
+    ("target", "fixed"),
+    ("target", "running"),
+    ("ec", "fixed"),
+    ("ec", "running"),
+    ("target+ec", "fixed"),
+    ("target+ec", "running"),
+    ("segmentation", "none"),
+    ("segmentation+target", "fixed"),
+    ("segmentation+target", "running"),
+];
+
 /// A seeded RNG for a test, so a failure reproduces.
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)

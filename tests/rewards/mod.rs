@@ -5,7 +5,7 @@
 //!
 //! Percentages are compared within `PCT_TOL` (1e-9): they are ratios of small integers.
 
-use crate::common::rng;
+use crate::common::{rng, CONFIGS};
 use rand::Rng;
 use reefscout::score::cpu::CpuEngine;
 use reefscout::sim::{lawnmower_curve, run_species, summarise, SimConfig};
@@ -522,18 +522,7 @@ fn run_species_on_a_hand_made_corridor() {
         .iter()
         .map(|c| (c.policy.as_str(), c.context.as_str()))
         .collect();
-    let want = vec![
-        ("lawnmower", "none"),
-        ("target", "fixed"),
-        ("target", "running"),
-        ("ec", "fixed"),
-        ("ec", "running"),
-        ("target+ec", "fixed"),
-        ("target+ec", "running"),
-        ("segmentation", "none"),
-        ("segmentation+target", "fixed"),
-        ("segmentation+target", "running"),
-    ];
+    let want = CONFIGS.to_vec();
     let (mut got_sorted, mut want_sorted) = (names.clone(), want.clone());
     got_sorted.sort_unstable();
     want_sorted.sort_unstable();
