@@ -59,14 +59,17 @@ pub struct RenderSpec {
 }
 
 impl RenderSpec {
+    /// The synthetic site's layout defaults (seed, grid, size, footprint), rendered at
+    /// DINOv2's input size.
     pub fn new(kind: SiteKind) -> Self {
+        let layout = SyntheticSpec::new(kind);
         Self {
             kind,
-            seed: 0,
-            grid: 30,
-            site_m: 20.0,
+            seed: layout.seed,
+            grid: layout.grid,
+            site_m: layout.site_m,
             image_px: 518,
-            footprint_cells: 3,
+            footprint_cells: layout.footprint_cells,
             jitter_m: 0.03,
             jpeg_quality: 90,
             thumb_px: 1024,
