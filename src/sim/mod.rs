@@ -238,8 +238,6 @@ pub struct Experiment<'a> {
     pair_scores: HashMap<(u32, u32), Arc<[f32]>>,
     pick_order: Vec<Option<Vec<u32>>>,
     block_of: Vec<u32>,
-    /// The patches of the initial sample (sample 0), in the clicked image.
-    initial_picks: Vec<u32>,
     pub stats: RunStats,
 }
 
@@ -285,20 +283,22 @@ impl<'a> Experiment<'a> {
             pair_scores: HashMap::new(),
             pick_order: vec![None; store.images()],
             block_of: block_of_patch(side, 3),
-            initial_picks: Vec::new(),
             stats: RunStats::default(),
         };
         let image = exp.clicks.image;
         let class = exp.classify(&[], image);
         let initial = exp.sample(image, &class)?;
         debug_assert_eq!(initial, 0);
-        exp.initial_picks = exp
-            .sample_ids
-            .iter()
-            .find(|(_, &id)| id == initial)
-            .map(|((_, picks), _)| picks.clone())
-            .unwrap_or_default();
         Ok(exp)
+    }
+
+    /// The patches of sample `id` (in its image).
+    fn sample_patches(&self, id: u32) -> Vec<u32> {
+        self.sample_ids
+            .iter()
+            .find(|(_, &sid)| sid == id)
+            .map(|((_, picks), _)| picks.clone())
+            .unwrap_or_default()
     }
 
     /// The sample of image `image` given its classes: the first K non-target patches in
@@ -664,7 +664,7 @@ pub fn run_species(
         site: site.name.clone(),
         species: site.species[species].clone(),
         clicks: exp.clicks.clone(),
-        context_sample: exp.initial_picks.clone(),
+        context_sample: exp.sample_patches(0),
         curves,
         stats: exp.stats.clone(),
         maps,
