@@ -398,11 +398,8 @@ pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::R
     )?;
     let mut fits = Vec::new();
     for run in &out.runs {
-        let title = format!("{} site: {}", run.site, run.species);
-        let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
-        report::plot::write_reward_plot(&path, &run.curves, &title)?;
         let thumbnail = out.thumbnail.as_ref().filter(|_| run.site == IMAGERY_SITE);
-        fits.push(report::heatmap::write_cell_figures(dir, run, thumbnail)?);
+        fits.push(report::write_run_figures(dir, run, thumbnail)?);
     }
     let json =
         serde_json::to_string_pretty(&summary_json(cfg, out, &fits)).expect("JSON of plain values");

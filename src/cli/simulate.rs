@@ -276,13 +276,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         &out.join("curves.csv"),
         report::csv::curves_csv(&run.curves).as_bytes(),
     )?;
-    let title = format!("{} site: {}", run.site, run.species);
-    report::plot::write_reward_plot(
-        &out.join(format!("reward_{}_{}.png", run.site, run.species)),
-        &run.curves,
-        &title,
-    )?;
-    let fit = report::heatmap::write_cell_figures(out, &run, loaded.thumbnail.as_ref())?;
+    let fit = report::write_run_figures(out, &run, loaded.thumbnail.as_ref())?;
     let wall_s = start.elapsed().as_secs_f64();
     let summary = serde_json::json!({
         "reefscout": env!("CARGO_PKG_VERSION"),

@@ -337,7 +337,7 @@ pub fn write_cell_figures(
     let context: Vec<f64> = maps.context.iter().map(|&v| v as f64).collect();
     let target_score = &maps.target_score;
     let context_score = &maps.context_score;
-    let title = format!("{} site: {}", run.site, run.species);
+    let title = super::run_title(run);
     let fig = CellFigure {
         title: &title,
         rows: maps.rows,

@@ -13,6 +13,23 @@ use std::io::{ErrorKind, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+/// Writes one run's figures into `dir`: `reward_<site>_<species>.png`, and the heatmap and
+/// scatter of [`heatmap::write_cell_figures`]. Returns the scatter's fit.
+pub fn write_run_figures(
+    dir: &Path,
+    run: &crate::sim::SpeciesRun,
+    thumbnail: Option<&image::RgbImage>,
+) -> crate::Result<Option<heatmap::Fit>> {
+    let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
+    plot::write_reward_plot(&path, &run.curves, &run_title(run))?;
+    heatmap::write_cell_figures(dir, run, thumbnail)
+}
+
+/// The title of a run's figures.
+pub fn run_title(run: &crate::sim::SpeciesRun) -> String {
+    format!("{} site: {}", run.site, run.species)
+}
+
 /// Distinguishes temp files of concurrent writers within one process.
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
