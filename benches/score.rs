@@ -1,11 +1,11 @@
 //! Criterion benches of the fused scoring on every available backend, at the shapes of
-//! `reefscout::cli::bench::SHAPES` (the table `reefscout bench` uses). Each sample times
+//! `reefscout::score::bench::SHAPES` (the table `reefscout bench` uses). Each sample times
 //! whole `score` calls, which wait for the device before returning; the backend is part
 //! of the benchmark id, and throughput is in patches.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use reefscout::cli::bench::{BenchInputs, SHAPES};
 use reefscout::score::backend::{make_engine, BackendChoice};
+use reefscout::score::bench::{BenchInputs, SHAPES};
 use reefscout::score::ScoreEngine;
 use std::time::Duration;
 

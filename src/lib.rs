@@ -18,11 +18,13 @@
 pub mod cli;
 pub mod embed;
 pub mod error;
+pub mod experiment;
 pub mod report;
 pub mod score;
 pub mod sim;
 pub mod site;
 pub mod store;
 pub mod survey;
+pub mod util;
 
 pub use error::{Error, Result};

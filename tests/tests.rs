@@ -1,9 +1,11 @@
 //! The one integration-test binary: a module per area, shared helpers in `common`.
 
+mod architecture;
 mod cli;
 mod common;
 mod embed;
 mod gpu;
+mod online;
 mod pipeline;
 mod rewards;
 mod scoring;

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod demo;
 pub mod embed;
+pub mod online;
 pub mod score;
 pub mod simulate;
 pub mod site;
@@ -35,6 +36,8 @@ pub enum Command {
     Site(site::SiteArgs),
     /// Replay every policy over a site directory and its embedding store.
     Simulate(simulate::SimulateArgs),
+    /// The vehicle side: drive one survey from JSON lines on stdin.
+    Online(online::OnlineArgs),
     /// Score patch embeddings against class exemplars (safetensors in, safetensors out).
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
@@ -50,6 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Store(args) => store::run(&args),
         Command::Site(args) => site::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Online(args) => online::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
     }

@@ -15,8 +15,6 @@ pub mod preprocess;
 use crate::store::file::{PartialStore, Resume, StoreDtype, StoreJob, StoreMeta};
 use crate::{Error, Result};
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -105,26 +103,7 @@ fn list_file(list: &Path) -> Result<Vec<ImageEntry>> {
     Ok(out)
 }
 
-/// The sha256 of a file, lower-case hex, read in 1 MiB chunks.
-pub fn file_sha256(path: &Path) -> Result<String> {
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io("open", path, e))?;
-    let mut hasher = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = file
-            .read(&mut buf)
-            .map_err(|e| Error::io("read", path, e))?;
-        if n == 0 {
-            break;
-        }
-        hasher.update(&buf[..n]);
-    }
-    Ok(hasher
-        .finalize()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect())
-}
+pub use crate::util::hash::file_sha256;
 
 /// A checked embedding run.
 #[derive(Debug, Clone)]

@@ -5,6 +5,7 @@
 use std::fmt::Write;
 
 use crate::sim::curves::{RewardCurve, TIME_POINTS};
+use crate::sim::TrialPath;
 
 /// The header line of `curves.csv`, without the newline.
 pub const HEADER: &str = "site,species,policy,context,time_pct,mean_pct,std_pct,trials";
@@ -21,11 +22,12 @@ pub fn curves_csv(curves: &[RewardCurve]) -> String {
     out.push_str(HEADER);
     out.push('\n');
     for c in curves {
+        let (policy, context) = (c.policy.policy_name(), c.policy.context_name());
         for (name, value) in [
-            ("site", &c.site),
-            ("species", &c.species),
-            ("policy", &c.policy),
-            ("context", &c.context),
+            ("site", c.site.as_str()),
+            ("species", c.species.as_str()),
+            ("policy", policy.as_str()),
+            ("context", context),
         ] {
             assert!(
                 !value.contains([',', '"', '\n', '\r']),
@@ -37,8 +39,8 @@ pub fn curves_csv(curves: &[RewardCurve]) -> String {
             "curves_csv: curve {}/{}/{}/{} has {} means and {} stds, expected {TIME_POINTS}",
             c.site,
             c.species,
-            c.policy,
-            c.context,
+            policy,
+            context,
             c.mean_pct.len(),
             c.std_pct.len()
         );
@@ -47,7 +49,30 @@ pub fn curves_csv(curves: &[RewardCurve]) -> String {
             let _ = writeln!(
                 out,
                 "{},{},{},{},{t},{mean:.4},{std:.4},{}",
-                c.site, c.species, c.policy, c.context, c.trials
+                c.site, c.species, policy, context, c.trials
+            );
+        }
+    }
+    out
+}
+
+/// The header line of a trajectories file, without the newline.
+pub const TRAJECTORIES_HEADER: &str = "policy,context,trial,step,row,col";
+
+/// Renders every trial's path: [`TRAJECTORIES_HEADER`], then one row per step, step 0 the
+/// start cell.
+pub fn trajectories_csv(paths: &[TrialPath]) -> String {
+    let steps: usize = paths.iter().map(|p| p.cells.len()).sum();
+    let mut out = String::with_capacity(64 + steps * 32);
+    out.push_str(TRAJECTORIES_HEADER);
+    out.push('\n');
+    for path in paths {
+        let (policy, context) = (path.policy.policy_name(), path.policy.context_name());
+        for (step, cell) in path.cells.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "{policy},{context},{},{step},{},{}",
+                path.trial, cell.row, cell.col
             );
         }
     }
@@ -62,8 +87,7 @@ mod tests {
         RewardCurve {
             site: "palau".into(),
             species: "acropora".into(),
-            policy: policy.into(),
-            context: context.into(),
+            policy: crate::survey::policy::PolicyId::from_columns(policy, context).unwrap(),
             mean_pct: (0..TIME_POINTS).map(|t| t as f64 * slope).collect(),
             std_pct: (0..TIME_POINTS).map(|t| t as f64 / 300.0).collect(),
             trials: 20,

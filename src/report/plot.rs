@@ -15,6 +15,7 @@ use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle, RGBColor};
 
 use crate::sim::curves::RewardCurve;
+use crate::survey::policy::PolicyId;
 use crate::Error;
 
 /// Width of the figure in pixels.
@@ -67,9 +68,9 @@ fn policy_colour(policy: &str, spare: &mut usize) -> RGBColor {
 
 /// Legend text of a curve: the policy, with its context buffer where it has one.
 fn label(curve: &RewardCurve) -> String {
-    match curve.context.as_str() {
-        "" | "none" => curve.policy.clone(),
-        ctx => format!("{} ({ctx})", curve.policy),
+    match curve.policy.context {
+        None => curve.policy.policy_name(),
+        Some(ctx) => format!("{} ({})", curve.policy.policy_name(), ctx.name()),
     }
 }
 
@@ -88,7 +89,10 @@ pub fn reward_plot_png(curves: &[RewardCurve], title: &str) -> crate::Result<Vec
         let what = || {
             format!(
                 "reward curve {}/{}/{}/{}",
-                c.site, c.species, c.policy, c.context
+                c.site,
+                c.species,
+                c.policy.policy_name(),
+                c.policy.context_name()
             )
         };
         if c.mean_pct.len() != c.std_pct.len() {
@@ -149,7 +153,7 @@ fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
     let mut spare = 0;
     let colours: Vec<RGBColor> = curves
         .iter()
-        .map(|c| policy_colour(&c.policy, &mut spare))
+        .map(|c| policy_colour(&c.policy.policy_name(), &mut spare))
         .collect();
     let clamp = |v: f64| v.clamp(0.0, 100.0);
 
@@ -185,8 +189,12 @@ fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
             .enumerate()
             .map(|(t, &m)| (t as f64, clamp(m)))
             .collect();
-        let dashed = c.context == "fixed";
-        let style = colour.stroke_width(if c.policy == "lawnmower" { 2 } else { 3 });
+        let dashed = c.policy.context == Some(crate::survey::context::ContextMode::Fixed);
+        let style = colour.stroke_width(if c.policy == PolicyId::LAWNMOWER {
+            2
+        } else {
+            3
+        });
         let drawn = if dashed {
             chart.draw_series(DashedLineSeries::new(points, 9, 6, style))?
         } else {
@@ -233,8 +241,7 @@ mod tests {
         let mk = |policy: &str, context: &str, rate: f64, spread: f64| RewardCurve {
             site: "palau".into(),
             species: "acropora".into(),
-            policy: policy.into(),
-            context: context.into(),
+            policy: PolicyId::from_columns(policy, context).unwrap(),
             mean_pct: (0..TIME_POINTS)
                 .map(|t| {
                     let t = t as f64 / 100.0;

@@ -39,8 +39,8 @@ pub fn reward_table(curves: &[RewardCurve], times: &[usize]) -> String {
                     let mut row = vec![
                         c.site.clone(),
                         c.species.clone(),
-                        c.policy.clone(),
-                        c.context.clone(),
+                        c.policy.policy_name(),
+                        c.policy.context_name().to_string(),
                     ];
                     row.extend(times.iter().map(|&t| match c.mean_pct.get(t) {
                         Some(v) => format!("{v:.1}"),
@@ -99,8 +99,7 @@ mod tests {
         RewardCurve {
             site: site.into(),
             species: species.into(),
-            policy: policy.into(),
-            context: context.into(),
+            policy: crate::survey::policy::PolicyId::from_columns(policy, context).unwrap(),
             mean_pct: (0..TIME_POINTS)
                 .map(|t| (t as f64 * slope).min(100.0))
                 .collect(),

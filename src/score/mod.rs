@@ -8,8 +8,10 @@
 //! never changes a decision.
 
 pub mod backend;
+pub mod bench;
 pub mod cpu;
 pub mod gpu;
+pub mod interop;
 pub mod reference;
 pub mod shaders;
 pub mod tensors;

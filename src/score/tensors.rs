@@ -110,7 +110,7 @@ impl OutTensor {
     }
 }
 
-/// Writes tensors to `path` atomically: `path.tmp` in the same directory, then a rename.
+/// Writes tensors to `path` atomically.
 pub fn write_atomic(path: &Path, tensors: &[OutTensor]) -> Result<()> {
     let views = tensors
         .iter()
@@ -122,12 +122,5 @@ pub fn write_atomic(path: &Path, tensors: &[OutTensor]) -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     let bytes = safetensors::serialize(views, None)
         .map_err(|e| Error::format(path, format!("serialize: {e}")))?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, &bytes).map_err(|e| Error::io("write", &tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io("rename into place", path, e)
-    })
+    crate::util::atomic::write_atomic(path, &bytes)
 }

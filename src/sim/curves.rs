@@ -5,14 +5,13 @@
 pub const TIME_POINTS: usize = 101;
 
 /// One curve of `curves.csv`: a (site, species, policy, context) configuration.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RewardCurve {
     pub site: String,
     pub species: String,
-    /// `lawnmower`, `target`, `ec`, `target+ec`, `segmentation` or `segmentation+target`.
-    pub policy: String,
-    /// `fixed`, `running`, or `none` where the policy uses no context buffer.
-    pub context: String,
+    /// The policy; its `policy_name()` and `context_name()` are `curves.csv`'s `policy` and
+    /// `context` columns.
+    pub policy: crate::survey::policy::PolicyId,
     /// Mean over trials of the percent of target sampled, at time_pct 0..=100.
     pub mean_pct: Vec<f64>,
     /// Population standard deviation over trials, at time_pct 0..=100.
@@ -20,3 +19,7 @@ pub struct RewardCurve {
     /// Trials behind the curve (1 for the deterministic lawnmower).
     pub trials: usize,
 }
+
+/// The times (percent of the lawnmower's length) at which tables and summaries report
+/// each curve.
+pub const TABLE_TIMES: [usize; 4] = [25, 40, 50, 100];

@@ -43,7 +43,7 @@ struct SiteToml {
     grid: GridToml,
     #[serde(default)]
     images: ImagesToml,
-    ground_truth: GroundTruthToml,
+    ground_truth: Option<GroundTruthToml>,
     #[serde(default)]
     embeddings: EmbeddingsToml,
 }
@@ -86,6 +86,18 @@ struct GroundTruthToml {
     substrate: Option<SubstrateToml>,
     #[serde(default)]
     habitats: BTreeMap<String, i64>,
+}
+
+impl GroundTruthToml {
+    /// What a site without `[ground_truth]` has: nothing.
+    fn absent() -> Self {
+        Self {
+            labels: default_labels(),
+            species: BTreeMap::new(),
+            substrate: None,
+            habitats: BTreeMap::new(),
+        }
+    }
 }
 
 fn default_labels() -> String {
@@ -165,6 +177,8 @@ pub struct SiteDir {
     /// Names of other label values, ordered by value (reports only).
     pub habitat_labels: Vec<(String, u8)>,
     pub labels: LabelRaster,
+    /// Whether `site.toml` has `[ground_truth]` (only the vehicle may go without).
+    pub has_ground_truth: bool,
     pub manifest_path: PathBuf,
     pub cameras_path: PathBuf,
     pub image_dir: PathBuf,
@@ -204,6 +218,16 @@ impl SiteDir {
     /// Loads `dir/site.toml`, its cameras and its label raster, validating each. The image
     /// files themselves are not opened; see [`SiteDir::check_images`].
     pub fn load(dir: &Path) -> Result<SiteDir> {
+        Self::load_with(dir, true)
+    }
+
+    /// Loads a site for the vehicle, which needs no ground truth: `[ground_truth]` may be
+    /// absent, and then the site has no species, labels or substrate.
+    pub fn load_layout(dir: &Path) -> Result<SiteDir> {
+        Self::load_with(dir, false)
+    }
+
+    fn load_with(dir: &Path, need_ground_truth: bool) -> Result<SiteDir> {
         let manifest_path = dir.join(SITE_TOML);
         let text = read_text(&manifest_path)?;
         let toml: SiteToml =
@@ -243,9 +267,19 @@ impl SiteDir {
         };
         let origin = (g.origin[0], g.origin[1]);
 
+        let absent = GroundTruthToml::absent();
+        let gt =
+            match (&toml.ground_truth, need_ground_truth) {
+                (Some(gt), _) => gt,
+                (None, true) => return Err(Error::format(
+                    mp,
+                    "section [ground_truth] is missing: rewards need a label raster and species",
+                )),
+                (None, false) => &absent,
+            };
+        let has_ground_truth = toml.ground_truth.is_some();
         // Species ordered by label value; every label value names one class.
-        let gt = &toml.ground_truth;
-        if gt.species.is_empty() {
+        if has_ground_truth && gt.species.is_empty() {
             return Err(Error::format(
                 mp,
                 "field ground_truth.species: names no species (add `name = label value`)",
@@ -291,7 +325,16 @@ impl SiteDir {
 
         let cameras_path = dir.join(&toml.images.cameras);
         let cameras = read_cameras(&cameras_path, &grid, origin)?;
-        let labels = read_labels(&dir.join(&gt.labels), &grid)?;
+        let labels = if has_ground_truth {
+            read_labels(&dir.join(&gt.labels), &grid)?
+        } else {
+            LabelRaster {
+                path: dir.join(&gt.labels),
+                width: 0,
+                height: 0,
+                pixels: Vec::new(),
+            }
+        };
 
         let extent_y = origin.1 + grid.rows as f64 * grid.cell_m;
         let images: Vec<ImageMeta> = cameras
@@ -331,6 +374,7 @@ impl SiteDir {
             hard_labels,
             habitat_labels,
             labels,
+            has_ground_truth,
             cameras_path,
             image_dir: dir.join(&toml.images.dir),
             thumbnail: toml.images.thumbnail.as_ref().map(|t| dir.join(t)),

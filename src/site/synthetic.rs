@@ -20,8 +20,9 @@
 
 use super::{candidate_images, Grid, ImageMeta, Site};
 use crate::store::PatchStore;
+use crate::util::seeds::stream;
 use crate::{Error, Result};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
@@ -302,13 +303,6 @@ fn composition(layout: &Layout, x: f64, y: f64) -> [f64; HABITATS] {
         z += *v;
     }
     c.map(|v| v / z)
-}
-
-/// A seeded stream per purpose and index, so generation is parallel and deterministic.
-fn stream(seed: u64, purpose: u64, index: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(purpose.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index);
-    rng
 }
 
 /// Adds `w·u` where `u` has i.i.d. uniform components of variance `1/dim` (norm ≈ 1).

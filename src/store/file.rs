@@ -17,7 +17,6 @@
 use crate::store::PatchStore;
 use crate::{Error, Result};
 use safetensors::{Dtype, SafeTensors};
-use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
@@ -359,13 +358,6 @@ fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
-fn hex_sha256(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
 /// The sidecar's contents.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
 struct Progress {
@@ -427,7 +419,7 @@ impl PartialStore {
         // The header on disk must be exactly the one this crate writes for its metadata, so
         // the finished file is byte-identical to one written in a single run.
         let on_disk = &map[8..data_offset];
-        let header_sha256 = hex_sha256(on_disk);
+        let header_sha256 = crate::util::hash::sha256_hex(on_disk);
         if state.format != PROGRESS_FORMAT
             || state.header_sha256 != header_sha256
             || on_disk != meta.header_json().as_slice()
@@ -491,7 +483,7 @@ impl PartialStore {
             partial,
             progress,
             file,
-            header_sha256: hex_sha256(&header),
+            header_sha256: crate::util::hash::sha256_hex(&header),
             meta,
             data_offset,
             completed: 0,
@@ -574,7 +566,7 @@ impl PartialStore {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
-        crate::report::sync_dir(&dir);
+        crate::util::atomic::sync_dir(&dir);
         match std::fs::remove_file(&self.progress) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}

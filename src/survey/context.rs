@@ -1,11 +1,17 @@
-//! The environment-context buffer (Eq. 9–11): a bounded FIFO of non-target patch
-//! embeddings, sampled from the target image and, when running, from every observation
-//! that scores strongly for the target.
+//! The environment-context buffer (Eq. 9–11): a bounded FIFO of *samples*, each the K
+//! non-target patches of one image: the initial sample from the target image and, when
+//! running, one from every observation that scores strongly for the target.
 
 use crate::score::ExemplarSet;
+use crate::util::seeds::Key;
 use crate::{Error, Result};
 use rand::Rng;
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
+
+/// The class id of the target (class 1; 0 is none, 2 is context).
+pub const TARGET_CLASS: u8 = 1;
+/// The class id of environment context.
+pub const CONTEXT_CLASS: u8 = 2;
 
 /// How the buffer evolves during a survey.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -27,7 +33,7 @@ impl ContextMode {
 }
 
 /// Buffer sizes and the update rule's threshold.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ContextParams {
     /// Patches sampled per initialisation or update, K (default 25).
     pub k: usize,
@@ -59,88 +65,142 @@ impl ContextParams {
                 format!("must be ≥ k ({})", self.k),
             ));
         }
-        Ok(())
-    }
-}
-
-/// A FIFO of at most `capacity` embeddings, with its exemplar set kept current.
-#[derive(Debug, Clone)]
-pub struct ContextBuffer {
-    capacity: usize,
-    dim: usize,
-    rows: VecDeque<Vec<f32>>,
-    set: ExemplarSet,
-    version: u64,
-}
-
-impl ContextBuffer {
-    pub fn new(capacity: usize, dim: usize) -> Self {
-        Self {
-            capacity,
-            dim,
-            rows: VecDeque::with_capacity(capacity),
-            set: ExemplarSet::new("context buffer", Vec::new(), dim.max(1))
-                .expect("an empty set is valid"),
-            version: 0,
-        }
-    }
-
-    /// Appends rows in order, dropping the oldest beyond capacity (a capacity-0 buffer stays
-    /// empty). A row of the wrong dim
-    /// refuses the whole push and leaves the buffer unchanged.
-    pub fn push<'a>(&mut self, rows: impl IntoIterator<Item = &'a [f32]>) -> Result<()> {
-        let rows: Vec<&[f32]> = rows.into_iter().collect();
-        if let Some(bad) = rows.iter().find(|r| r.len() != self.dim) {
-            return Err(Error::input(
-                "context buffer",
+        if !self.capacity.is_multiple_of(self.k) {
+            return Err(Error::config(
+                "context capacity",
+                self.capacity,
                 format!(
-                    "row of dim {} pushed into a buffer of dim {}",
-                    bad.len(),
-                    self.dim
+                    "must be a multiple of k ({}): the buffer holds whole samples",
+                    self.k
                 ),
             ));
         }
-        if rows.is_empty() || self.capacity == 0 {
-            return Ok(());
-        }
-        let set = ExemplarSet::from_rows(
-            "context buffer",
-            self.rows
-                .iter()
-                .map(|r| r.as_slice())
-                .chain(rows.iter().copied())
-                .skip((self.rows.len() + rows.len()).saturating_sub(self.capacity)),
-            self.dim,
-        )?;
-        for row in rows {
-            if self.rows.len() == self.capacity {
-                self.rows.pop_front();
-            }
-            self.rows.push_back(row.to_vec());
-        }
-        self.set = set;
-        self.version += 1;
         Ok(())
     }
+}
 
-    /// The buffer as an exemplar class, oldest row first.
-    pub fn exemplars(&self) -> &ExemplarSet {
-        &self.set
+/// Names one sample: K non-target patches of one image, held by a [`SampleBank`].
+pub type SampleId = u32;
+
+/// The buffer: a FIFO of at most `M/K` samples. A sample enters and leaves whole.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ContextBuffer {
+    capacity: usize,
+    samples: VecDeque<SampleId>,
+}
+
+impl ContextBuffer {
+    /// A buffer of `params.capacity / params.k` samples, holding the initial sample.
+    pub fn new(params: &ContextParams, initial: SampleId) -> Self {
+        Self {
+            capacity: (params.capacity / params.k).max(1),
+            samples: VecDeque::from([initial]),
+        }
+    }
+
+    /// Pushes a sample, dropping the oldest beyond capacity; returns the one dropped.
+    pub fn push(&mut self, sample: SampleId) -> Option<SampleId> {
+        self.samples.push_back(sample);
+        (self.samples.len() > self.capacity)
+            .then(|| self.samples.pop_front())
+            .flatten()
+    }
+
+    /// The live samples, oldest first.
+    pub fn live(&self) -> Vec<SampleId> {
+        self.samples.iter().copied().collect()
     }
     pub fn len(&self) -> usize {
-        self.rows.len()
+        self.samples.len()
     }
     pub fn is_empty(&self) -> bool {
-        self.rows.is_empty()
+        self.samples.is_empty()
     }
-    /// Increases on every change, so a cached score can tell it is stale.
-    pub fn version(&self) -> u64 {
-        self.version
+    /// The most samples it holds, M/K.
+    pub fn capacity(&self) -> usize {
+        self.capacity
     }
-    /// The rows, oldest first.
-    pub fn rows(&self) -> impl Iterator<Item = &[f32]> {
-        self.rows.iter().map(|r| r.as_slice())
+}
+
+/// Every sample drawn in one survey (or one simulated site and species), by the one rule
+/// the vehicle and the simulator share: the sample of image I is the first K patches with
+/// ĉ ≠ target in a seeded order fixed for I, so every trial that pushes from I under the
+/// same decisions pushes the same sample, and its scores can be shared.
+#[derive(Debug)]
+pub struct SampleBank {
+    key: Key,
+    k: usize,
+    dim: usize,
+    orders: HashMap<usize, Vec<u32>>,
+    ids: HashMap<(usize, Vec<u32>), SampleId>,
+    sets: Vec<ExemplarSet>,
+    patches: Vec<(usize, Vec<u32>)>,
+}
+
+impl SampleBank {
+    /// `key` seeds the per-image orders; `k` patches per sample of dimension `dim`.
+    pub fn new(key: Key, k: usize, dim: usize) -> Self {
+        Self {
+            key,
+            k,
+            dim,
+            orders: HashMap::new(),
+            ids: HashMap::new(),
+            sets: Vec::new(),
+            patches: Vec::new(),
+        }
     }
+
+    /// The sample of `image` given the classes of its patches; `row(q)` is patch q's
+    /// embedding. Returns its id, creating it on first use.
+    pub fn draw<'a>(
+        &mut self,
+        image: usize,
+        class: &[u8],
+        row: impl Fn(usize) -> &'a [f32],
+    ) -> Result<SampleId> {
+        let key = self.key;
+        let order = self
+            .orders
+            .entry(image)
+            .or_insert_with(|| sample_order(&key, image, class.len()));
+        let picks = first_non_target(class, TARGET_CLASS, order, self.k);
+        if let Some(&id) = self.ids.get(&(image, picks.clone())) {
+            return Ok(id);
+        }
+        let set = ExemplarSet::from_rows(
+            "context sample",
+            picks.iter().map(|&q| row(q as usize)),
+            self.dim,
+        )?;
+        let id = self.sets.len() as SampleId;
+        self.sets.push(set);
+        self.ids.insert((image, picks.clone()), id);
+        self.patches.push((image, picks));
+        Ok(id)
+    }
+
+    /// The exemplars of a sample.
+    pub fn set(&self, id: SampleId) -> &ExemplarSet {
+        &self.sets[id as usize]
+    }
+    /// The image a sample came from and its patches there.
+    pub fn patches(&self, id: SampleId) -> (usize, &[u32]) {
+        let (image, picks) = &self.patches[id as usize];
+        (*image, picks)
+    }
+    /// Samples drawn so far.
+    pub fn len(&self) -> usize {
+        self.sets.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.sets.is_empty()
+    }
+}
+
+/// The seeded order in which image `image`'s patches are considered for its sample.
+pub fn sample_order(key: &Key, image: usize, patches: usize) -> Vec<u32> {
+    random_order(patches, &mut key.rng("sample-order", image as u64))
 }
 
 /// A uniformly random order of the indices `0..n` (Fisher–Yates).
@@ -161,20 +221,5 @@ pub fn first_non_target(class: &[u8], target_class: u8, order: &[u32], k: usize)
         .copied()
         .filter(|&p| class[p as usize] != target_class)
         .take(k)
-        .collect()
-}
-
-/// Samples up to `k` distinct patch indices whose class is not `target_class`, uniformly
-/// without replacement (all of them when fewer than `k` exist).
-pub fn sample_non_target<R: Rng>(
-    class: &[u8],
-    target_class: u8,
-    k: usize,
-    rng: &mut R,
-) -> Vec<usize> {
-    let order = random_order(class.len(), rng);
-    first_non_target(class, target_class, &order, k)
-        .into_iter()
-        .map(|p| p as usize)
         .collect()
 }

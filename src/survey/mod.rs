@@ -1,10 +1,12 @@
-//! Decisions: the operator's exemplars, the environment-context buffer, the substrate head
-//! of the Segmentation baseline, and the planners that turn counts into moves.
-//!
-//! The same code serves the simulator and, later, the vehicle: each piece takes one
-//! observation at a time and a seeded RNG.
+//! Decisions: the online survey core ([`Survey`]) that the vehicle, the simulator and the
+//! label page all drive, the context buffer (Eq. 9–11), the scorer seam, the policies and
+//! their planners. Nothing here reads ground truth.
 
 pub mod clicks;
 pub mod context;
+pub mod core;
+pub mod planner;
 pub mod policy;
-pub mod segmentation;
+pub mod scorer;
+
+pub use self::core::{Step, Survey, SurveyParams};

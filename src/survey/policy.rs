@@ -1,24 +1,12 @@
-//! The planners: the lawnmower baseline, and the greedy myopic policy that moves to the
-//! best-scoring of its 8 neighbours under one of five signals.
+//! Policies: a planner kind, the signal it follows and the context buffer behind the
+//! signal. [`PolicyId`] is the typed name that travels into curves, plots and tests; it
+//! reads and writes the `--policies` syntax and `curves.csv`'s `policy` and `context`
+//! columns.
 
-use crate::site::{Cell, Grid};
-use rand::Rng;
-
-/// The boustrophedon: east along row 0 from (0, 0), west along row 1, and so on. It visits
-/// every cell once; its length is every policy's time budget.
-pub fn lawnmower(grid: &Grid) -> Vec<usize> {
-    (0..grid.rows)
-        .flat_map(|row| {
-            let cols: Vec<usize> = if row % 2 == 0 {
-                (0..grid.cols).collect()
-            } else {
-                (0..grid.cols).rev().collect()
-            };
-            cols.into_iter()
-                .map(move |col| grid.index(Cell { row, col }))
-        })
-        .collect()
-}
+use crate::survey::context::ContextMode;
+use crate::survey::planner::{planner_kind, PlannerKind, PLANNER_NAMES};
+use crate::{Error, Result};
+use std::sync::Arc;
 
 /// What the greedy policy follows in each neighbour's sub-block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -61,6 +49,11 @@ impl Signal {
         self != Signal::Segmentation
     }
 
+    /// Whether the signal counts hard-substrate patches (needs a substrate head).
+    pub fn counts_hard_patches(self) -> bool {
+        matches!(self, Signal::Segmentation | Signal::SegmentationTarget)
+    }
+
     /// The signal of one sub-block from its counts.
     pub fn value(self, target: u32, context: u32, hard: u32, w: SignalWeights) -> f64 {
         let (t, c, h) = (target as f64, context as f64, hard as f64);
@@ -99,63 +92,222 @@ pub enum StuckRule {
     NearestUnvisited,
 }
 
-/// One greedy decision. `value(r, s)` is the signal of sub-block (r, s) of the current
-/// image, which scores neighbour (row + r − 1, col + s − 1). Visited cells score 0; the
-/// highest wins, ties at random; if all score 0, a random unvisited neighbour; if none is
-/// unvisited, the stuck rule.
-pub fn greedy_step<R: Rng>(
-    grid: &Grid,
-    here: Cell,
-    visited: &[bool],
-    value: impl Fn(usize, usize) -> f64,
-    stuck: StuckRule,
-    rng: &mut R,
-) -> Cell {
-    let mut best = 0.0f64;
-    let mut ties: Vec<Cell> = Vec::with_capacity(8);
-    let mut unvisited: Vec<Cell> = Vec::with_capacity(8);
-    let mut all: Vec<Cell> = Vec::with_capacity(8);
-    for (n, r, s) in grid.neighbours(here) {
-        all.push(n);
-        if visited[grid.index(n)] {
-            continue;
-        }
-        unvisited.push(n);
-        let v = value(r, s);
-        if v > best {
-            best = v;
-            ties.clear();
-            ties.push(n);
-        } else if v == best && v > 0.0 {
-            ties.push(n);
+/// The typed name of a policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PolicyId {
+    /// The planner kind's name (`greedy`, `lawnmower`, …).
+    pub planner: &'static str,
+    /// The signal it follows; `None` for planners that follow none (the lawnmower).
+    pub signal: Option<Signal>,
+    /// The context buffer; `None` where the signal uses none.
+    pub context: Option<ContextMode>,
+}
+
+impl PolicyId {
+    /// The lawnmower baseline.
+    pub const LAWNMOWER: PolicyId = PolicyId {
+        planner: "lawnmower",
+        signal: None,
+        context: None,
+    };
+
+    /// A greedy policy.
+    pub fn greedy(signal: Signal, context: Option<ContextMode>) -> Self {
+        PolicyId {
+            planner: "greedy",
+            signal: Some(signal),
+            context,
         }
     }
-    if !ties.is_empty() {
-        return ties[rng.random_range(0..ties.len())];
+
+    /// `curves.csv`'s `policy` column: the bare signal for greedy, `planner:signal` for
+    /// other planners, the planner alone where it follows no signal.
+    pub fn policy_name(&self) -> String {
+        match (self.planner, self.signal) {
+            (_, None) => self.planner.to_string(),
+            ("greedy", Some(s)) => s.name().to_string(),
+            (p, Some(s)) => format!("{p}:{}", s.name()),
+        }
     }
-    if !unvisited.is_empty() {
-        return unvisited[rng.random_range(0..unvisited.len())];
+
+    /// `curves.csv`'s `context` column: `fixed`, `running` or `none`.
+    pub fn context_name(&self) -> &'static str {
+        self.context.map_or("none", |c| c.name())
     }
-    if all.is_empty() {
-        return here; // a 1×1 grid: nowhere to go
+
+    /// The name of this policy's trial RNG streams.
+    pub fn stream_name(&self) -> String {
+        format!("{}/{}", self.policy_name(), self.context_name())
     }
-    match stuck {
-        StuckRule::RandomStep => all[rng.random_range(0..all.len())],
-        StuckRule::NearestUnvisited => step_toward_nearest_unvisited(grid, here, visited)
-            .unwrap_or_else(|| all[rng.random_range(0..all.len())]),
+
+    /// Reads back `curves.csv`'s two columns.
+    pub fn from_columns(policy: &str, context: &str) -> Result<Self> {
+        let item = if context == "none" {
+            policy.to_string()
+        } else {
+            format!("{policy}:{context}")
+        };
+        let parsed = parse_item(&item)?;
+        match parsed.as_slice() {
+            [one] => Ok(one.id),
+            _ => Err(Error::config("policy", item, "names more than one policy")),
+        }
     }
 }
 
-/// One 8-connected step toward the nearest unvisited cell, or `None` if all are visited.
-pub fn step_toward_nearest_unvisited(grid: &Grid, here: Cell, visited: &[bool]) -> Option<Cell> {
-    let target = (0..grid.cells())
-        .filter(|&i| !visited[i])
-        .min_by_key(|&i| {
-            let c = grid.cell(i);
-            (c.row.abs_diff(here.row)).max(c.col.abs_diff(here.col))
-        })
-        .map(|i| grid.cell(i))?;
-    let dr = (target.row as isize - here.row as isize).signum();
-    let dc = (target.col as isize - here.col as isize).signum();
-    grid.offset(here, dr, dc)
+impl std::fmt::Display for PolicyId {
+    /// The `--policies` syntax, which [`parse_policies`] reads back.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.context {
+            Some(c) => write!(f, "{}:{}", self.policy_name(), c.name()),
+            None => write!(f, "{}", self.policy_name()),
+        }
+    }
+}
+
+/// A runnable policy: its id and the planner kind that makes its planners.
+#[derive(Debug, Clone)]
+pub struct Policy {
+    pub id: PolicyId,
+    pub planner: Arc<dyn PlannerKind>,
+}
+
+impl Policy {
+    /// A policy of `planner` following `signal` with a `context` buffer.
+    pub fn new(
+        planner: Arc<dyn PlannerKind>,
+        signal: Option<Signal>,
+        context: Option<ContextMode>,
+    ) -> Self {
+        Policy {
+            id: PolicyId {
+                planner: planner.name(),
+                signal,
+                context,
+            },
+            planner,
+        }
+    }
+
+    /// The lawnmower baseline.
+    pub fn lawnmower() -> Self {
+        Self::new(
+            planner_kind("lawnmower").expect("the lawnmower is registered"),
+            None,
+            None,
+        )
+    }
+
+    /// Every policy of the paper: the lawnmower, then each greedy signal with Fixed and
+    /// Running buffers where the signal uses one.
+    pub fn paper() -> Vec<Policy> {
+        let greedy = planner_kind("greedy").expect("greedy is registered");
+        let mut out = vec![Self::lawnmower()];
+        for signal in Signal::ALL {
+            for context in modes_of(signal, None).expect("no mode given") {
+                out.push(Self::new(greedy.clone(), Some(signal), context));
+            }
+        }
+        out
+    }
+
+    /// Whether a trial of this policy needs class decisions.
+    pub fn uses_classes(&self) -> bool {
+        self.id.context.is_some()
+    }
+}
+
+/// The buffer modes a signal runs with: both where it uses a buffer and none is named.
+fn modes_of(
+    signal: Signal,
+    mode: Option<&str>,
+) -> std::result::Result<Vec<Option<ContextMode>>, String> {
+    match (signal.uses_context(), mode) {
+        (false, None) => Ok(vec![None]),
+        (false, Some(_)) => Err(format!("{} does not use a context buffer", signal.name())),
+        (true, None) => Ok(vec![Some(ContextMode::Fixed), Some(ContextMode::Running)]),
+        (true, Some("fixed")) => Ok(vec![Some(ContextMode::Fixed)]),
+        (true, Some("running")) => Ok(vec![Some(ContextMode::Running)]),
+        (true, Some(_)) => Err("the buffer mode must be `fixed` or `running`".into()),
+    }
+}
+
+/// One `--policies` item: `lawnmower`, `SIGNAL[:MODE]` (greedy), or
+/// `PLANNER:SIGNAL[:MODE]`.
+fn parse_item(item: &str) -> Result<Vec<Policy>> {
+    let bad = |why: String| Error::config("--policies", item, why);
+    let parts: Vec<&str> = item.split(':').collect();
+    let (planner, rest) = match planner_kind(parts[0]) {
+        Some(kind) => (kind, &parts[1..]),
+        None => (
+            planner_kind("greedy").expect("greedy is registered"),
+            &parts[..],
+        ),
+    };
+    if !planner.uses_signal() {
+        return match rest {
+            [] => Ok(vec![Policy::new(planner, None, None)]),
+            _ => Err(bad(format!("{} follows no signal", planner.name()))),
+        };
+    }
+    let (name, mode) = match rest {
+        [name] => (*name, None),
+        [name, mode] => (*name, Some(*mode)),
+        _ => {
+            return Err(bad(
+                "write PLANNER:SIGNAL:MODE, SIGNAL:MODE or SIGNAL".into()
+            ))
+        }
+    };
+    let signal = Signal::ALL
+        .into_iter()
+        .find(|s| s.name() == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = Signal::ALL.iter().map(|s| s.name()).collect();
+            bad(format!(
+                "unknown policy; planners: {}; signals: {}",
+                PLANNER_NAMES.join(", "),
+                known.join(", ")
+            ))
+        })?;
+    let modes = modes_of(signal, mode).map_err(bad)?;
+    Ok(modes
+        .into_iter()
+        .map(|context| Policy::new(planner.clone(), Some(signal), context))
+        .collect())
+}
+
+/// Parses exactly one policy (such as `online --policy`); `flag` names it in errors.
+pub fn parse_policy(flag: &str, item: &str) -> Result<Policy> {
+    let mut parsed = parse_item(item.trim())?;
+    match parsed.len() {
+        1 => Ok(parsed.remove(0)),
+        _ => Err(Error::config(
+            flag,
+            item,
+            "names both buffers; add `:fixed` or `:running`",
+        )),
+    }
+}
+
+/// Parses `--policies` (or an experiment file's `policies`); empty means
+/// [`Policy::paper`]. The lawnmower always runs, first: it sets the time budget.
+pub fn parse_policies(items: &[String]) -> Result<Vec<Policy>> {
+    let items: Vec<&str> = items
+        .iter()
+        .map(|s| s.trim())
+        .filter(|s| !s.is_empty())
+        .collect();
+    if items.is_empty() {
+        return Ok(Policy::paper());
+    }
+    let mut out = vec![Policy::lawnmower()];
+    for item in items {
+        for policy in parse_item(item)? {
+            if !out.iter().any(|p| p.id == policy.id) {
+                out.push(policy);
+            }
+        }
+    }
+    Ok(out)
 }

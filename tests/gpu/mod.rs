@@ -510,8 +510,32 @@ fn bad_jobs_are_errors_not_panics() {
 
 // ---- `reefscout score` through safetensors ----
 
-use reefscout::cli::score::{run as score_run, ScoreArgs};
 use reefscout::score::backend::BackendChoice;
+use reefscout::score::interop::{load_inputs, score_to_file, ScoreRequest};
+
+/// The flags of `reefscout score`, as the command takes them.
+struct ScoreArgs {
+    patches: PathBuf,
+    exemplars: PathBuf,
+    classes: Vec<String>,
+    sigma: Vec<f32>,
+    split: usize,
+    backend: BackendChoice,
+    out: PathBuf,
+}
+
+/// What `reefscout score` runs, through the library.
+fn score_run(a: &ScoreArgs) -> reefscout::Result<()> {
+    let inputs = load_inputs(&ScoreRequest {
+        patches: a.patches.clone(),
+        exemplars: a.exemplars.clone(),
+        classes: a.classes.clone(),
+        sigma: a.sigma.clone(),
+        split: a.split,
+    })?;
+    let (engine, _) = reefscout::score::backend::make_engine(a.backend)?;
+    score_to_file(engine.as_ref(), &inputs, &a.out)
+}
 use safetensors::{Dtype, SafeTensors};
 use std::path::{Path, PathBuf};
 
@@ -769,17 +793,26 @@ fn backend_choice_gives_the_engine_it_names() {
 
 #[test]
 fn bench_writes_json_records_for_both_backends() {
-    use reefscout::cli::bench::{run, BenchArgs, BenchRecord};
+    use reefscout::score::bench::BenchRecord;
     let dir = crate::common::tempdir();
     let json = dir.path().join("bench.json");
-    let a = BenchArgs {
-        backends: vec![BackendChoice::Cpu, BackendChoice::Gpu],
-        shapes: vec!["vits-m25".into()],
-        reps: 1,
-        baseline: None,
-        json: Some(json.clone()),
-    };
-    run(&a).unwrap();
+    let json_arg = json.display().to_string();
+    let out = crate::common::reefscout(&[
+        "bench",
+        "--backends",
+        "cpu,gpu",
+        "--shapes",
+        "vits-m25",
+        "--reps",
+        "1",
+        "--json",
+        &json_arg,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let recs: Vec<BenchRecord> =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let backends: Vec<&str> = recs.iter().map(|r| r.backend.as_str()).collect();
@@ -794,12 +827,9 @@ fn bench_writes_json_records_for_both_backends() {
         assert!((r.patches_per_s - 5476.0 / r.seconds).abs() < 1e-6 * r.patches_per_s);
     }
     assert!(recs[1].adapter.starts_with("gpu: "), "{}", recs[1].adapter);
-    let bad = BenchArgs {
-        shapes: vec!["nope".into()],
-        json: None,
-        ..a
-    };
-    assert!(run(&bad).unwrap_err().to_string().contains("vits-m25"));
+    let bad = crate::common::reefscout(&["bench", "--shapes", "nope", "--reps", "1"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("vits-m25"));
 }
 
 /// `class_maxima`: the CPU engine's fused version, the GPU engine (through the trait's

@@ -5,7 +5,7 @@
 
 use crate::common::{reefscout, tempdir};
 use crate::embed::have_onnxruntime;
-use reefscout::cli::simulate::read_clicks;
+use reefscout::experiment::clicks::read_clicks;
 use reefscout::site::manifest::SiteDir;
 use std::collections::HashMap;
 use std::path::Path;

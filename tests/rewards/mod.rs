@@ -8,10 +8,12 @@
 use crate::common::{rng, CONFIGS};
 use rand::Rng;
 use reefscout::score::cpu::CpuEngine;
-use reefscout::sim::{lawnmower_curve, run_species, summarise, SimConfig};
+use reefscout::sim::{run_species, summarise, SimConfig};
 use reefscout::site::{candidate_images, Cell, Grid, ImageMeta, Site};
 use reefscout::store::PatchStore;
-use reefscout::survey::policy::{greedy_step, lawnmower, StuckRule};
+use reefscout::survey::planner::greedy::greedy_step;
+use reefscout::survey::planner::lawnmower::lawnmower;
+use reefscout::survey::policy::{Policy, PolicyId, StuckRule};
 use std::collections::{HashMap, HashSet};
 
 const PCT_TOL: f64 = 1e-9;
@@ -427,9 +429,23 @@ fn lawnmower_curve_on_a_hand_made_site() {
     for (s, cum) in cum.iter().enumerate() {
         let total = site.gt_total(s);
         assert_eq!(total, 45.0);
-        let curve = lawnmower_curve(&site, s, total);
+        // The lawnmower runs through the same lockstep loop, rewards and curves as every
+        // other policy.
+        let mut cfg = small_cfg(3, 0);
+        cfg.policies = vec![Policy::lawnmower()];
+        cfg.given_clicks = Some(reefscout::survey::clicks::Clicks {
+            image: 0,
+            patches: vec![4],
+        });
+        let hard = vec![0u32; 81];
+        let run = run_species(&site, s, &hard, &CpuEngine::default(), &cfg, &|_| {}).unwrap();
+        assert_eq!(run.curves.len(), 1);
+        let curve = &run.curves[0];
         assert_eq!(
-            (curve.policy.as_str(), curve.context.as_str()),
+            (
+                curve.policy.policy_name().as_str(),
+                curve.policy.context_name()
+            ),
             ("lawnmower", "none")
         );
         assert_eq!(curve.trials, 1);
@@ -517,23 +533,28 @@ fn run_species_on_a_hand_made_corridor() {
     assert_eq!(run.species, "coral");
     // The clicks: the only fully covered patch is patch 4 of each image.
     assert_eq!(run.clicks.patches, vec![4]);
-    let names: Vec<(&str, &str)> = run
+    let owned: Vec<(String, &str)> = run
         .curves
         .iter()
-        .map(|c| (c.policy.as_str(), c.context.as_str()))
+        .map(|c| (c.policy.policy_name(), c.policy.context_name()))
         .collect();
+    let names: Vec<(&str, &str)> = owned.iter().map(|(p, c)| (p.as_str(), *c)).collect();
     let want = CONFIGS.to_vec();
     let (mut got_sorted, mut want_sorted) = (names.clone(), want.clone());
     got_sorted.sort_unstable();
     want_sorted.sort_unstable();
     assert_eq!(got_sorted, want_sorted, "one curve per configuration");
     for c in &run.curves {
-        let what = format!("{}/{}", c.policy, c.context);
+        let what = c.policy.to_string();
         assert_eq!(c.mean_pct.len(), 101, "{what}");
         assert_eq!(c.std_pct.len(), 101, "{what}");
         assert_eq!(
             c.trials,
-            if c.policy == "lawnmower" { 1 } else { 20 },
+            if c.policy == PolicyId::LAWNMOWER {
+                1
+            } else {
+                20
+            },
             "{what}"
         );
         assert_eq!(c.mean_pct[0], 0.0, "{what}: starts at 0");
@@ -560,7 +581,7 @@ fn run_species_on_a_hand_made_corridor() {
                 c.std_pct[p]
             );
         }
-        if c.policy == "lawnmower" {
+        if c.policy == PolicyId::LAWNMOWER {
             assert!(
                 close(c.mean_pct[100], 100.0),
                 "{what}: lawnmower ends at 100%"
@@ -607,7 +628,7 @@ fn run_species_rewards_a_first_visit_once_on_a_3x3_site() {
             let visits = (9 * p + 50) / 100;
             let bound = 100.0 * desc[..visits].iter().sum::<f64>() / 45.0;
             let low = 100.0 * (1..=visits.min(2)).map(|v| v as f64).sum::<f64>() / 45.0;
-            let what = format!("{}/{} time {p}", c.policy, c.context);
+            let what = format!("{} time {p}", c.policy);
             assert!(
                 c.mean_pct[p] <= bound + PCT_TOL,
                 "{what}: {} > {bound}",
@@ -647,12 +668,15 @@ fn run_species_refuses_bad_configs() {
     let mut zero = small_cfg(0, 0);
     zero.trials = 0;
     assert!(run_species(&site, 0, &hard, &e, &zero, &|_| {}).is_err());
-    let mut split = small_cfg(2, 0);
-    split.params.split = 2;
-    assert!(run_species(&site, 0, &hard, &e, &split, &|_| {}).is_err());
     let mut sigma = small_cfg(2, 0);
-    sigma.params.sigma = vec![0.3];
+    sigma.thresholds.context = 1.5;
     assert!(run_species(&site, 0, &hard, &e, &sigma, &|_| {}).is_err());
+    let mut k = small_cfg(2, 0);
+    k.survey.context.capacity = 30;
+    assert!(run_species(&site, 0, &hard, &e, &k, &|_| {}).is_err());
+    let mut none = small_cfg(2, 0);
+    none.policies.clear();
+    assert!(run_species(&site, 0, &hard, &e, &none, &|_| {}).is_err());
 }
 
 #[test]

@@ -1,100 +1,95 @@
 //! The survey's inputs (Eq. 9–11 and the simulated clicks): FIFO semantics of the context
-//! buffer, sampling of non-target patches, and clicks drawn from ground truth on a small
+//! buffer of samples, the one sample rule, and clicks drawn from ground truth on a small
 //! synthetic site.
 
 use crate::common::rng;
 use rand::Rng;
+use reefscout::sim::clicks::{richest_images, simulate_clicks, ClickParams};
 use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use reefscout::site::Site;
-use reefscout::survey::clicks::{richest_images, simulate_clicks, ClickParams};
-use reefscout::survey::context::{sample_non_target, ContextBuffer, ContextParams};
+use reefscout::survey::context::{first_non_target, random_order, ContextBuffer, ContextParams};
 use std::collections::HashSet;
 use std::sync::OnceLock;
 
-/// Row `i` of dimension `dim`: every value encodes `i`, so order is easy to read back.
-fn row(i: usize, dim: usize) -> Vec<f32> {
-    (0..dim).map(|k| i as f32 + 0.01 * k as f32 + 1.0).collect()
-}
-
-fn ids(buf: &ContextBuffer) -> Vec<usize> {
-    buf.rows().map(|r| (r[0] - 1.0).round() as usize).collect()
+/// A sample bank over a tiny store whose patch q of image i is `[i, q, 1]`.
+fn bank_rows(image: usize, q: usize) -> [f32; 3] {
+    [image as f32, q as f32, 1.0]
 }
 
 #[test]
-fn context_buffer_is_a_bounded_fifo() {
-    let dim = 3;
-    let mut buf = ContextBuffer::new(5, dim);
-    assert!(buf.is_empty());
-    assert_eq!(buf.version(), 0);
-    assert!(buf.exemplars().is_empty());
-
-    let rows: Vec<Vec<f32>> = (0..12).map(|i| row(i, dim)).collect();
-    buf.push(rows[0..3].iter().map(|r| r.as_slice())).unwrap();
-    assert_eq!(ids(&buf), vec![0, 1, 2]);
-    assert_eq!(buf.version(), 1);
-
-    // Overflow by 2: the two oldest go, order is kept.
-    buf.push(rows[3..7].iter().map(|r| r.as_slice())).unwrap();
-    assert_eq!(buf.len(), 5);
-    assert_eq!(ids(&buf), vec![2, 3, 4, 5, 6]);
-    assert_eq!(buf.version(), 2);
-
-    // A push larger than the capacity keeps only its last `capacity` rows.
-    buf.push(rows[5..12].iter().map(|r| r.as_slice())).unwrap();
-    assert_eq!(ids(&buf), vec![7, 8, 9, 10, 11]);
-    assert_eq!(buf.version(), 3);
-
-    // The exemplar set mirrors the rows, oldest first.
-    let set = buf.exemplars();
-    assert_eq!(set.len(), 5);
-    assert_eq!(set.dim(), dim);
-    let flat: Vec<f32> = buf.rows().flatten().copied().collect();
-    assert_eq!(set.raw(), flat.as_slice());
-    for (j, r) in buf.rows().enumerate() {
-        assert_eq!(set.row(j), r);
-    }
-
-    // An empty push changes nothing, not even the version.
-    buf.push(std::iter::empty()).unwrap();
-    assert_eq!(buf.version(), 3);
-    assert_eq!(ids(&buf), vec![7, 8, 9, 10, 11]);
-
-    // Single pushes each bump the version and drop exactly one oldest row.
-    for i in 0..3 {
-        buf.push([row(20 + i, dim).as_slice()]).unwrap();
-        assert_eq!(buf.version(), 4 + i as u64);
-        assert_eq!(buf.len(), 5);
-    }
-    assert_eq!(ids(&buf), vec![10, 11, 20, 21, 22]);
+fn context_buffer_is_a_bounded_fifo_of_samples() {
+    let p = ContextParams {
+        k: 2,
+        capacity: 6,
+        tau: 5,
+    };
+    let mut buf = ContextBuffer::new(&p, 0);
+    assert_eq!((buf.len(), buf.capacity()), (1, 3));
+    assert_eq!(buf.live(), vec![0]);
+    assert_eq!(buf.push(1), None);
+    assert_eq!(buf.push(2), None);
+    assert_eq!(buf.live(), vec![0, 1, 2]);
+    // Full: the oldest sample goes, whole, and order is kept.
+    assert_eq!(buf.push(3), Some(0));
+    assert_eq!(buf.live(), vec![1, 2, 3]);
+    assert_eq!(buf.push(1), Some(1));
+    assert_eq!(buf.live(), vec![2, 3, 1]);
 }
 
 #[test]
 fn context_buffer_at_paper_sizes() {
-    // K = 25 per push, M = 200: after 10 pushes the buffer holds pushes 3..=10.
+    // K = 25 per push, M = 200: 8 samples; after 10 pushes it holds pushes 3..=10.
     let p = ContextParams::default();
     assert_eq!((p.k, p.capacity, p.tau), (25, 200, 5));
-    let dim = 2;
-    let mut buf = ContextBuffer::new(p.capacity, dim);
-    for push in 0..10 {
-        let rows: Vec<Vec<f32>> = (0..p.k).map(|j| row(push * p.k + j, dim)).collect();
-        buf.push(rows.iter().map(|r| r.as_slice())).unwrap();
-        assert_eq!(buf.len(), ((push + 1) * p.k).min(p.capacity));
+    let mut buf = ContextBuffer::new(&p, 0);
+    for push in 1..=10 {
+        buf.push(push);
+        assert_eq!(buf.len(), (push as usize + 1).min(8));
     }
-    assert_eq!(ids(&buf), (50..250).collect::<Vec<_>>());
-    assert_eq!(buf.version(), 10);
+    assert_eq!(buf.live(), (3..=10).collect::<Vec<u32>>());
 }
 
 #[test]
-fn context_buffer_refuses_a_row_of_the_wrong_dim() {
-    let mut buf = ContextBuffer::new(4, 3);
-    let err = buf
-        .push([[1.0f32, 2.0].as_slice()])
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("context buffer"), "{err}");
-    assert!(err.contains("dim 2") && err.contains("dim 3"), "{err}");
-    assert!(buf.is_empty());
-    assert_eq!(buf.version(), 0);
+fn sample_bank_draws_the_first_k_non_target_patches_in_the_image_order() {
+    use reefscout::survey::context::{sample_order, SampleBank};
+    use reefscout::util::seeds::Key;
+    let key = Key::new(7, "site", "species");
+    let mut bank = SampleBank::new(key, 3, 3);
+    let p = 16;
+    let rows: Vec<Vec<[f32; 3]>> = (0..4)
+        .map(|i| (0..p).map(|q| bank_rows(i, q)).collect())
+        .collect();
+    let mut class = vec![0u8; p];
+    for q in [1, 4, 9] {
+        class[q] = 1;
+    }
+    let a = bank.draw(2, &class, |q| &rows[2][q]).unwrap();
+    let order = sample_order(&key, 2, p);
+    let want: Vec<u32> = order
+        .iter()
+        .copied()
+        .filter(|&q| class[q as usize] != 1)
+        .take(3)
+        .collect();
+    assert_eq!(bank.patches(a), (2, want.as_slice()));
+    let set = bank.set(a);
+    for (j, &q) in want.iter().enumerate() {
+        assert_eq!(set.row(j), &rows[2][q as usize]);
+    }
+    // The same image under the same decisions gives the same sample; other decisions or
+    // another image give another.
+    assert_eq!(bank.draw(2, &class, |q| &rows[2][q]).unwrap(), a);
+    let b = bank.draw(3, &class, |q| &rows[3][q]).unwrap();
+    assert_ne!(a, b);
+    let mut other = class.clone();
+    other[want[0] as usize] = 1;
+    let c = bank.draw(2, &other, |q| &rows[2][q]).unwrap();
+    assert_ne!(c, a);
+    assert!(!bank.patches(c).1.contains(&want[0]));
+    assert_eq!(bank.len(), 3);
+    // The order is seeded per image: the same key gives it again, another key another.
+    assert_eq!(sample_order(&key, 2, p), order);
+    assert_ne!(sample_order(&Key::new(8, "site", "species"), 2, p), order);
 }
 
 #[test]
@@ -118,6 +113,16 @@ fn context_params_validate() {
         tau: 0,
     };
     assert!(equal.validate().is_ok());
+}
+
+/// Up to `k` distinct non-target patches, uniformly without replacement: the sample rule
+/// (the first K non-target patches in a random order) with a fresh order.
+fn sample_non_target(class: &[u8], target: u8, k: usize, r: &mut impl Rng) -> Vec<usize> {
+    let order = random_order(class.len(), r);
+    first_non_target(class, target, &order, k)
+        .into_iter()
+        .map(|p| p as usize)
+        .collect()
 }
 
 #[test]
@@ -288,34 +293,12 @@ fn simulated_clicks_respect_richest_one_and_fail_without_coverage() {
     assert!(err.contains("sparse") && err.contains("gorgonia"), "{err}");
 }
 
-#[test]
-fn push_with_a_bad_row_leaves_the_buffer_unchanged() {
-    let mut buf = ContextBuffer::new(3, 4);
-    buf.push([row(0, 4).as_slice(), row(1, 4).as_slice()])
-        .unwrap();
-    let before: Vec<Vec<f32>> = buf.rows().map(|r| r.to_vec()).collect();
-    let (good, bad) = (row(2, 4), row(3, 5));
-    assert!(buf.push([good.as_slice(), bad.as_slice()]).is_err());
-    let after: Vec<Vec<f32>> = buf.rows().map(|r| r.to_vec()).collect();
-    assert_eq!(after, before);
-    assert_eq!(buf.version(), 1);
-    assert_eq!(buf.exemplars().len(), 2);
-}
-
-#[test]
-fn capacity_zero_buffer_stays_empty() {
-    let mut buf = ContextBuffer::new(0, 4);
-    buf.push([row(0, 4).as_slice()]).unwrap();
-    assert_eq!(buf.len(), 0);
-    assert!(buf.exemplars().is_empty());
-}
-
 /// The small site with K = 10, M = 20, and its hard-substrate counts.
 fn small_run_setup() -> (&'static Site, reefscout::sim::SimConfig, Vec<u32>) {
     let site = small_site();
     let mut cfg = reefscout::sim::SimConfig::new(site.store.dim());
-    cfg.context.k = 10;
-    cfg.context.capacity = 20;
+    cfg.survey.context.k = 10;
+    cfg.survey.context.capacity = 20;
     let hard = reefscout::sim::hard_substrate_blocks(site, &cfg).unwrap();
     (site, cfg, hard)
 }
@@ -339,7 +322,7 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
         let sample: Vec<usize> = run.context_sample.iter().map(|&p| p as usize).collect();
         assert_eq!(
             sample.len(),
-            cfg.context.k,
+            cfg.survey.context.k,
             "{species}: sample of K patches"
         );
         let context_rows = rows(run.clicks.image, &sample);
@@ -355,7 +338,8 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
                 image: site.candidate[cell],
                 classes: vec![&target, &context],
             };
-            let exact = reference::score(store, &[job], &cfg.params).unwrap();
+            let exact =
+                reference::score(store, &[job], &cfg.thresholds.score_params(cfg.epsilon)).unwrap();
             let centre = &exact[0].block_counts[4 * 2..4 * 2 + 2];
             assert_eq!(
                 [run.maps.target[cell], run.maps.context[cell]],
@@ -375,7 +359,7 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
             let mut n = 0.0;
             for (_, s) in scores.iter().enumerate().filter(|(q, _)| block[*q] == 4) {
                 for c in 0..2 {
-                    let sigma = cfg.params.sigma[c] as f64;
+                    let sigma = cfg.thresholds.as_vec()[c] as f64;
                     sums[c] += if s[c] >= sigma { s[c] } else { 0.0 };
                 }
                 n += 1.0;
@@ -436,7 +420,7 @@ fn a_short_initial_context_sample_is_reported() {
     let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
     assert_eq!(run.context_sample.len(), 10);
     assert!(run.short_sample_notice(10).is_none());
-    cfg.params.sigma = vec![0.0, 0.1];
+    cfg.thresholds.target = 0.0;
     let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
     assert!(run.context_sample.len() < 10, "{:?}", run.context_sample);
     let notice = run.short_sample_notice(10).expect("a notice");

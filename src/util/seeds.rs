@@ -32,3 +32,11 @@ impl Key {
         ChaCha8Rng::seed_from_u64(splitmix(self.0 ^ fnv1a(purpose)) ^ splitmix(index))
     }
 }
+
+/// A ChaCha8 stream of `seed` selected by a numeric purpose and index, for generators that
+/// draw many parallel streams from one seed (the synthetic reef).
+pub fn stream(seed: u64, purpose: u64, index: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(purpose.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index);
+    rng
+}

@@ -1,0 +1,131 @@
+//! One site directory and one species (`reefscout simulate`): the site's store supplies each
+//! camera's patches, its label raster the ground truth, and the outputs match the demo's.
+
+use super::clicks::read_clicks;
+use super::outputs::write_run_outputs;
+use super::source::{load_site, LoadedSite};
+use super::summary::{SiteSummary, SourceSummary, StoreSummary, Summary};
+use crate::score::{ScoreEngine, ScoreParams};
+use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
+use crate::util::atomic::write_atomic;
+use crate::Result;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// A validated `simulate`.
+#[derive(Debug, Clone)]
+pub struct SimulateConfig {
+    pub site: PathBuf,
+    pub species: String,
+    pub sim: SimConfig,
+    /// The operator's clicks file; `None` simulates clicks from ground truth.
+    pub exemplars: Option<PathBuf>,
+    pub out: PathBuf,
+    /// Where to write every trial's path as CSV.
+    pub trajectories: Option<PathBuf>,
+}
+
+/// A loaded site with its species index, clicks resolved and epsilon set for its store.
+pub struct Prepared {
+    pub loaded: LoadedSite,
+    pub species: usize,
+    pub sim: SimConfig,
+}
+
+/// Loads the site and resolves the species and the clicks file, before any work.
+pub fn prepare(cfg: &SimulateConfig) -> Result<Prepared> {
+    let loaded = load_site(&cfg.site)?;
+    let (dir, store) = (
+        loaded.dir.as_ref().expect("a directory site"),
+        loaded.store.as_ref().expect("a directory site"),
+    );
+    let species = dir.species_index(&cfg.species)?;
+    let mut sim = cfg.sim.clone();
+    sim.epsilon = ScoreParams::epsilon_for_dim(loaded.site.store.dim());
+    if let Some(path) = &cfg.exemplars {
+        let meta = store.meta();
+        sim.given_clicks = Some(read_clicks(
+            path,
+            dir,
+            meta.job.size as u32,
+            meta.job.patch_size as u32,
+        )?);
+    }
+    Ok(Prepared {
+        loaded,
+        species,
+        sim,
+    })
+}
+
+/// Runs every policy of `prepared` for its species.
+pub fn run(
+    prepared: &Prepared,
+    engine: &dyn ScoreEngine,
+    progress: &dyn Fn(u64),
+) -> Result<SpeciesRun> {
+    let site = &prepared.loaded.site;
+    let hard = hard_substrate_blocks(site, &prepared.sim)?;
+    run_species(
+        site,
+        prepared.species,
+        &hard,
+        engine,
+        &prepared.sim,
+        progress,
+    )
+}
+
+/// Writes `curves.csv`, the figures and `summary.json` (last), and the trajectories file
+/// where one was asked for.
+pub fn write_outputs(
+    cfg: &SimulateConfig,
+    prepared: &Prepared,
+    run: &SpeciesRun,
+    engine: &str,
+    started: Instant,
+) -> Result<()> {
+    if let Some(path) = &cfg.trajectories {
+        write_atomic(
+            path,
+            crate::report::csv::trajectories_csv(&run.paths).as_bytes(),
+        )?;
+    }
+    let site = &prepared.loaded.site;
+    let dir = prepared.loaded.dir.as_ref().expect("a directory site");
+    let meta = prepared.loaded.store.as_ref().expect("a store").meta();
+    let source = SourceSummary::Directory {
+        site: SiteSummary {
+            dir: cfg.site.display().to_string(),
+            name: site.name.clone(),
+            rows: site.grid.rows,
+            cols: site.grid.cols,
+            images: site.store.images(),
+        },
+        store: StoreSummary {
+            path: dir.store_path.display().to_string(),
+            model: meta.job.model.clone(),
+            model_sha256: meta.job.model_sha256.clone(),
+            size: meta.job.size,
+            patches_per_image: meta.patches(),
+            dim: meta.dim,
+        },
+        exemplars: cfg.exemplars.as_ref().map(|p| p.display().to_string()),
+    };
+    let runs = std::slice::from_ref(run);
+    write_run_outputs(
+        &cfg.out,
+        runs,
+        |_| prepared.loaded.thumbnail.as_ref(),
+        |fits| {
+            Summary::new(
+                &prepared.sim,
+                engine.to_string(),
+                started.elapsed().as_secs_f64(),
+                source,
+                runs,
+                fits,
+            )
+        },
+    )
+}

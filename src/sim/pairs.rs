@@ -1,0 +1,240 @@
+//! The simulator's scorer: a cache of (sample, image) scores shared by every trial of one
+//! site and species. Every trial that pushes from image I under the same decisions pushes
+//! the same sample, so the score of a (sample, image) pair is computed once, in batches, and
+//! a trial's context score of a patch is the max over the samples in its buffer. A patch
+//! whose combined f32 scores lie within epsilon of a threshold or a tie is re-decided in f64
+//! against the trial's whole buffer, so decisions, and curves, equal the f64 reference on
+//! every backend. Observations are cached per (image, live samples), across trials.
+
+use super::RunStats;
+use crate::score::{
+    block_of_patch, decide, decide_exact, exact_class_scores, ExemplarSet, Job, ScoreEngine,
+};
+use crate::site::Site;
+use crate::survey::clicks::Clicks;
+use crate::survey::context::{SampleBank, SampleId};
+use crate::survey::planner::{BLOCKS, CENTRE_BLOCK, SPLIT};
+use crate::survey::scorer::{count_blocks, Observation, Scorer, Thresholds};
+use crate::util::seeds::Key;
+use crate::{Error, Result};
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+
+/// Per-species state shared by every trial: exemplars, samples and the score caches.
+pub struct PairCache<'a> {
+    site: &'a Site,
+    engine: &'a dyn ScoreEngine,
+    thresholds: Thresholds,
+    epsilon: f32,
+    target: ExemplarSet,
+    /// `max(S_target, 0)` per patch, `[images, patches]`.
+    target_scores: Vec<f32>,
+    bank: SampleBank,
+    /// `max(S_sample, 0)` per patch of an image, keyed by (sample, image).
+    pairs: HashMap<(SampleId, u32), Arc<[f32]>>,
+    observations: HashMap<(u32, Vec<SampleId>), Arc<Observation>>,
+    /// Hard-substrate patches per sub-block, `[images, BLOCKS]`.
+    hard: &'a [u32],
+    block_of: Vec<u32>,
+    pub stats: RunStats,
+}
+
+impl<'a> PairCache<'a> {
+    /// Scores every image of `site` against the clicked target.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        site: &'a Site,
+        engine: &'a dyn ScoreEngine,
+        clicks: &Clicks,
+        thresholds: Thresholds,
+        epsilon: f32,
+        key: Key,
+        k: usize,
+        hard: &'a [u32],
+    ) -> Result<Self> {
+        let store = &site.store;
+        if hard.len() != store.images() * BLOCKS {
+            return Err(Error::input(
+                "hard-substrate counts",
+                format!(
+                    "{} values for {} images × {BLOCKS} sub-blocks",
+                    hard.len(),
+                    store.images()
+                ),
+            ));
+        }
+        let target = clicks.exemplars(store)?;
+        let jobs: Vec<Job> = (0..store.images())
+            .map(|image| Job {
+                image,
+                classes: vec![&target],
+            })
+            .collect();
+        let target_scores = engine.class_maxima(store, &jobs)?.concat();
+        let side = crate::store::grid_side("site patches", store.patches())?;
+        Ok(Self {
+            site,
+            engine,
+            thresholds,
+            epsilon,
+            target,
+            target_scores,
+            bank: SampleBank::new(key, k, store.dim()),
+            pairs: HashMap::new(),
+            observations: HashMap::new(),
+            hard,
+            block_of: block_of_patch(side, SPLIT),
+            stats: RunStats::default(),
+        })
+    }
+
+    /// The samples drawn so far.
+    pub fn samples(&self) -> &SampleBank {
+        &self.bank
+    }
+
+    /// Whether the observation of `image` under `live` is already cached.
+    pub fn has_observation(&self, image: usize, live: &[SampleId]) -> bool {
+        self.observations
+            .contains_key(&(image as u32, live.to_vec()))
+    }
+
+    /// Scores, in one engine call, every (sample, image) pair not yet cached: one job per
+    /// image, with each missing sample as a class, so an image's patches are read once.
+    pub fn ensure_pairs(&mut self, wanted: &[(SampleId, u32)]) -> Result<()> {
+        let mut by_image: HashMap<u32, Vec<SampleId>> = HashMap::new();
+        let mut seen = HashSet::new();
+        for &(b, image) in wanted {
+            if !self.pairs.contains_key(&(b, image)) && seen.insert((b, image)) {
+                by_image.entry(image).or_default().push(b);
+            }
+        }
+        if by_image.is_empty() {
+            return Ok(());
+        }
+        let mut groups: Vec<(u32, Vec<SampleId>)> = by_image.into_iter().collect();
+        groups.sort_unstable();
+        let jobs: Vec<Job> = groups
+            .iter()
+            .map(|(image, bs)| Job {
+                image: *image as usize,
+                classes: bs.iter().map(|&b| self.bank.set(b)).collect(),
+            })
+            .collect();
+        let scored = self.engine.class_maxima(&self.site.store, &jobs)?;
+        drop(jobs);
+        let p = self.site.store.patches();
+        self.stats.engine_calls += 1;
+        for ((image, bs), maxima) in groups.into_iter().zip(scored) {
+            self.stats.pairs_scored += bs.len() as u64;
+            for (c, b) in bs.into_iter().enumerate() {
+                self.pairs
+                    .insert((b, image), maxima[c * p..(c + 1) * p].into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Scores, in one engine call, the pairs behind every `(image, live)` observation not
+    /// yet cached: the lockstep simulator calls this once per step for all its trials.
+    pub fn prefetch(&mut self, needs: &[(usize, Vec<SampleId>)]) -> Result<()> {
+        let wanted: Vec<(SampleId, u32)> = needs
+            .iter()
+            .filter(|(image, live)| !self.has_observation(*image, live))
+            .flat_map(|(image, live)| live.iter().map(move |&b| (b, *image as u32)))
+            .collect();
+        self.ensure_pairs(&wanted)
+    }
+
+    /// The exact (f64) class of patch `x` against the target and a buffer of `live`
+    /// samples: the context score is the max over the samples.
+    fn redecide(&self, live: &[SampleId], x: &[f32]) -> u8 {
+        let mut classes: Vec<&ExemplarSet> = vec![&self.target];
+        classes.extend(live.iter().map(|&b| self.bank.set(b)));
+        let scores = exact_class_scores(x, &classes);
+        let context = scores[1..].iter().copied().fold(0.0f64, f64::max);
+        decide_exact(&[scores[0], context], &self.thresholds.as_vec()).0
+    }
+
+    /// The class of every patch of `image` for a buffer holding `live` samples (none: the
+    /// target alone).
+    fn classify(&mut self, live: &[SampleId], image: usize) -> Result<Vec<u8>> {
+        let wanted: Vec<(SampleId, u32)> = live.iter().map(|&b| (b, image as u32)).collect();
+        self.ensure_pairs(&wanted)?;
+        let store = &self.site.store;
+        let p = store.patches();
+        let sigma = self.thresholds.as_vec();
+        let st = &self.target_scores[image * p..(image + 1) * p];
+        let pairs: Vec<Arc<[f32]>> = live
+            .iter()
+            .map(|&b| self.pairs[&(b, image as u32)].clone())
+            .collect();
+        let mut class = vec![0u8; p];
+        for (q, out) in class.iter_mut().enumerate() {
+            let sc = pairs.iter().map(|s| s[q]).fold(0.0f32, f32::max);
+            let d = decide(&[st[q], sc], &sigma, self.epsilon);
+            *out = if d.near {
+                self.stats.redecided += 1;
+                self.redecide(live, store.patch(image, q))
+            } else {
+                d.class
+            };
+        }
+        Ok(class)
+    }
+
+    /// Mean thresholded target and `sample` context scores over the centre sub-block of
+    /// `image` (the per-cell detection scores of the heatmaps and the scatter).
+    pub fn centre_scores(&mut self, image: usize, sample: SampleId) -> Result<(f64, f64)> {
+        self.ensure_pairs(&[(sample, image as u32)])?;
+        let p = self.site.store.patches();
+        let st = &self.target_scores[image * p..(image + 1) * p];
+        let sc = &self.pairs[&(sample, image as u32)];
+        let sigma = self.thresholds;
+        let kept = |v: f32, s: f32| if v >= s { v as f64 } else { 0.0 };
+        let (mut t, mut c, mut n) = (0.0, 0.0, 0usize);
+        for q in (0..p).filter(|&q| self.block_of[q] as usize == CENTRE_BLOCK) {
+            t += kept(st[q], sigma.target);
+            c += kept(sc[q], sigma.context);
+            n += 1;
+        }
+        let n = n.max(1) as f64;
+        Ok((t / n, c / n))
+    }
+}
+
+impl Scorer for PairCache<'_> {
+    fn observe(
+        &mut self,
+        image: usize,
+        live: &[SampleId],
+        sample_at: Option<u32>,
+    ) -> Result<Arc<Observation>> {
+        let key = (image as u32, live.to_vec());
+        let wants_sample =
+            |o: &Observation| sample_at.is_some_and(|tau| o.target >= tau) && o.sample.is_none();
+        if let Some(obs) = self.observations.get(&key) {
+            if !wants_sample(obs) {
+                self.stats.cache_hits += 1;
+                return Ok(obs.clone());
+            }
+        }
+        let class = self.classify(live, image)?;
+        let mut obs = count_blocks(&class, &self.block_of);
+        self.stats.observations += 1;
+        if sample_at.is_some_and(|tau| obs.target >= tau) {
+            let store = &self.site.store;
+            let before = self.bank.len();
+            obs.sample = Some(self.bank.draw(image, &class, |q| store.patch(image, q))?);
+            self.stats.samples += (self.bank.len() - before) as u64;
+        }
+        let obs = Arc::new(obs);
+        self.observations.insert(key, obs.clone());
+        Ok(obs)
+    }
+
+    fn hard_blocks(&self, image: usize) -> Option<[u32; BLOCKS]> {
+        let row = self.hard.get(image * BLOCKS..(image + 1) * BLOCKS)?;
+        row.try_into().ok()
+    }
+}

@@ -1,0 +1,251 @@
+//! The scorer seam: what a [`Survey`](super::Survey) asks of the scoring engine. Given an
+//! image and the buffer's live samples, a scorer returns the class counts per sub-block and,
+//! on request, the sample the image yields. Two implementations: [`DirectScorer`] (an engine
+//! and embeddings, for the vehicle and the label page) and the simulator's pair cache, which
+//! shares (sample, image) scores across trials.
+
+use super::context::{SampleBank, SampleId, TARGET_CLASS};
+use super::planner::{BlockCounts, BLOCKS, SPLIT};
+use crate::score::{block_of_patch, ExemplarSet, Job, ScoreEngine, ScoreParams};
+use crate::store::{grid_side, PatchStore};
+use crate::util::seeds::Key;
+use crate::{Error, Result};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// The survey's two thresholds (Eq. 6).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Thresholds {
+    /// σ_target (the paper: 0.3).
+    pub target: f32,
+    /// σ_context (the paper: 0.1).
+    pub context: f32,
+}
+
+impl Thresholds {
+    /// The paper's thresholds for DINOv2.
+    pub const PAPER: Thresholds = Thresholds {
+        target: 0.3,
+        context: 0.1,
+    };
+
+    /// In class order, as the engine takes them.
+    pub fn as_vec(&self) -> Vec<f32> {
+        vec![self.target, self.context]
+    }
+
+    /// Reads `[σ_target, σ_context]`; `flag` names the source in errors.
+    pub fn from_slice(flag: &str, sigma: &[f32]) -> Result<Self> {
+        match sigma {
+            [t, c] => {
+                if let Some(s) = [t, c]
+                    .into_iter()
+                    .find(|s| !(s.is_finite() && (0.0..=1.0).contains(*s)))
+                {
+                    return Err(Error::config(flag, s, "thresholds lie in [0, 1]"));
+                }
+                Ok(Thresholds {
+                    target: *t,
+                    context: *c,
+                })
+            }
+            _ => Err(Error::config(
+                flag,
+                format!("{sigma:?}"),
+                "the survey needs two thresholds, target,context",
+            )),
+        }
+    }
+
+    /// The engine parameters for [target, context] with the survey's 3×3 split.
+    pub fn score_params(&self, epsilon: f32) -> ScoreParams {
+        ScoreParams {
+            sigma: self.as_vec(),
+            split: SPLIT,
+            epsilon,
+        }
+    }
+}
+
+/// What one observation gives the survey.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Target and context patches per sub-block.
+    pub blocks: BlockCounts,
+    /// Φ_target of the whole image.
+    pub target: u32,
+    /// Φ_context of the whole image.
+    pub context: u32,
+    /// The image's sample, where the caller asked for it and Φ_target reached the bar.
+    pub sample: Option<SampleId>,
+}
+
+/// Folds per-patch classes into an [`Observation`] (no sample).
+pub fn count_blocks(class: &[u8], block_of: &[u32]) -> Observation {
+    let mut obs = Observation {
+        blocks: [[0; 2]; BLOCKS],
+        target: 0,
+        context: 0,
+        sample: None,
+    };
+    for (&c, &b) in class.iter().zip(block_of) {
+        if c == TARGET_CLASS {
+            obs.target += 1;
+        } else if c != 0 {
+            obs.context += 1;
+        }
+        if c != 0 {
+            obs.blocks[b as usize][c as usize - 1] += 1;
+        }
+    }
+    obs
+}
+
+/// The scoring a survey needs.
+pub trait Scorer {
+    /// Classifies `image` against the target and the `live` samples and counts the classes
+    /// per sub-block. With `sample_at = Some(τ)` and Φ_target ≥ τ, also draws the image's
+    /// sample (the first K non-target patches in its seeded order).
+    fn observe(
+        &mut self,
+        image: usize,
+        live: &[SampleId],
+        sample_at: Option<u32>,
+    ) -> Result<Arc<Observation>>;
+
+    /// Hard-substrate patches per sub-block of `image`, where the scorer has a substrate
+    /// head (the Segmentation signals need one).
+    fn hard_blocks(&self, _image: usize) -> Option<[u32; BLOCKS]> {
+        None
+    }
+}
+
+/// The store holding `image` (the main store, then one store per added image), and its row.
+fn locate<'s>(
+    store: &'s PatchStore,
+    extra: &'s [PatchStore],
+    image: usize,
+) -> Result<(&'s PatchStore, usize)> {
+    if image < store.images() {
+        return Ok((store, image));
+    }
+    let known = store.images() + extra.len();
+    extra
+        .get(image - store.images())
+        .map(|one| (one, 0))
+        .ok_or_else(|| Error::input("image", format!("{image} of {known} known")))
+}
+
+/// A scorer over an engine and embeddings: every observation is one engine call against
+/// the target and the live samples merged into one class. The vehicle appends the images
+/// it takes with [`DirectScorer::add_image`].
+pub struct DirectScorer<'a> {
+    engine: &'a dyn ScoreEngine,
+    store: &'a PatchStore,
+    extra: Vec<PatchStore>,
+    target: ExemplarSet,
+    bank: SampleBank,
+    params: ScoreParams,
+    block_of: Vec<u32>,
+    buffers: HashMap<Vec<SampleId>, ExemplarSet>,
+    hard: Option<Vec<u32>>,
+}
+
+impl<'a> DirectScorer<'a> {
+    /// `target` holds the clicked exemplars; `key` seeds the sample orders; `k` is K.
+    pub fn new(
+        engine: &'a dyn ScoreEngine,
+        store: &'a PatchStore,
+        target: ExemplarSet,
+        thresholds: Thresholds,
+        key: Key,
+        k: usize,
+    ) -> Result<Self> {
+        let side = grid_side("store patches", store.patches())?;
+        let params = thresholds.score_params(ScoreParams::epsilon_for_dim(store.dim()));
+        params.validate(store.patches(), 2)?;
+        Ok(Self {
+            engine,
+            store,
+            extra: Vec::new(),
+            target,
+            bank: SampleBank::new(key, k, store.dim()),
+            params,
+            block_of: block_of_patch(side, SPLIT),
+            buffers: HashMap::new(),
+            hard: None,
+        })
+    }
+
+    /// Gives the Segmentation signals their hard-substrate counts, `[images, BLOCKS]` for
+    /// the store's images (from a substrate head fitted elsewhere).
+    pub fn with_hard_blocks(mut self, hard: Vec<u32>) -> Result<Self> {
+        if hard.len() != self.store.images() * BLOCKS {
+            return Err(Error::input(
+                "hard-substrate counts",
+                format!("{} values for {} images", hard.len(), self.store.images()),
+            ));
+        }
+        self.hard = Some(hard);
+        Ok(self)
+    }
+
+    /// Adds an image's patch embeddings `[patches, dim]`; returns its image index (after
+    /// the store's).
+    pub fn add_image(&mut self, what: &str, patches: Vec<f32>) -> Result<usize> {
+        let one = PatchStore::new(what, patches, 1, self.store.patches(), self.store.dim())?;
+        self.extra.push(one);
+        Ok(self.store.images() + self.extra.len() - 1)
+    }
+
+    /// Images it can score: the store's, then the added ones.
+    pub fn images(&self) -> usize {
+        self.store.images() + self.extra.len()
+    }
+
+    /// The samples drawn so far.
+    pub fn samples(&self) -> &SampleBank {
+        &self.bank
+    }
+}
+
+impl Scorer for DirectScorer<'_> {
+    fn observe(
+        &mut self,
+        image: usize,
+        live: &[SampleId],
+        sample_at: Option<u32>,
+    ) -> Result<Arc<Observation>> {
+        if !self.buffers.contains_key(live) {
+            let set = ExemplarSet::from_rows(
+                "context buffer",
+                live.iter().flat_map(|&s| {
+                    let set = self.bank.set(s);
+                    (0..set.len()).map(move |j| set.row(j))
+                }),
+                self.store.dim(),
+            )?;
+            self.buffers.insert(live.to_vec(), set);
+        }
+        let (store, row) = locate(self.store, &self.extra, image)?;
+        let job = Job {
+            image: row,
+            classes: vec![&self.target, &self.buffers[live]],
+        };
+        let scored = self.engine.score(store, &[job], &self.params)?;
+        let class = &scored[0].class;
+        let mut obs = count_blocks(class, &self.block_of);
+        if sample_at.is_some_and(|tau| obs.target >= tau) {
+            obs.sample = Some(self.bank.draw(image, class, |q| store.patch(row, q))?);
+        }
+        Ok(Arc::new(obs))
+    }
+
+    fn hard_blocks(&self, image: usize) -> Option<[u32; BLOCKS]> {
+        let row = self
+            .hard
+            .as_ref()?
+            .get(image * BLOCKS..(image + 1) * BLOCKS)?;
+        row.try_into().ok()
+    }
+}
