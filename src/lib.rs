@@ -18,6 +18,7 @@
 pub mod cli;
 pub mod embed;
 pub mod error;
+pub mod experiment;
 pub mod report;
 pub mod score;
 pub mod sim;

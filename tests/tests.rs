@@ -3,6 +3,7 @@
 mod cli;
 mod common;
 mod embed;
+mod evaluate;
 mod gpu;
 mod pipeline;
 mod rewards;

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod demo;
 pub mod embed;
+pub mod evaluate;
 pub mod score;
 pub mod simulate;
 pub mod site;
@@ -39,6 +40,8 @@ pub enum Command {
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
     Bench(bench::BenchArgs),
+    /// Run an experiment file's units (sharded, resumable, on Slurm) and report them.
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 /// Runs a parsed command line.
@@ -52,5 +55,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Evaluate(args) => evaluate::run(&args),
     }
 }

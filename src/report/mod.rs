@@ -4,6 +4,7 @@
 //! never leaves a half-written report where a finished one used to be.
 
 pub mod csv;
+pub mod grid;
 pub mod heatmap;
 pub mod plot;
 pub mod table;

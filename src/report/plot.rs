@@ -117,11 +117,11 @@ pub fn reward_plot_png(curves: &[RewardCurve], title: &str) -> crate::Result<Vec
     Ok(png)
 }
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
-type DrawResult =
+pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+pub(crate) type DrawResult =
     Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
 
-fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
+pub(crate) fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(root)
         .caption(title, (FONT_FAMILY, 26))

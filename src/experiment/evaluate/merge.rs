@@ -1,0 +1,158 @@
+//! The merge: every complete unit of the recorded experiment into `results.csv` (sorted, so
+//! byte-identical whatever the sharding or finish order), `summary.json`, the figures and
+//! `report.md`, saying which units are missing.
+
+use super::state::{self, UnitRecord};
+use super::units::Unit;
+use super::{findings, units};
+use crate::report::write_atomic;
+use crate::sim::curves::TIME_POINTS;
+use crate::Result;
+use std::fmt::Write;
+use std::path::Path;
+
+/// The header of `results.csv`, without the newline.
+pub const HEADER: &str =
+    "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials";
+
+/// The times the tables and `summary.json` report.
+pub const TABLE_TIMES: [usize; 4] = [25, 40, 50, 100];
+
+/// Sorts records into the order of `results.csv`.
+pub fn sort_records(records: &mut [UnitRecord]) {
+    records.sort_by(|a, b| a.unit.cmp_key(&b.unit));
+}
+
+/// `results.csv` of `records`: 101 rows per curve, units in [`Unit::cmp_key`] order and
+/// curves by (policy, context).
+pub fn results_csv(records: &[UnitRecord]) -> String {
+    let mut sorted = records.to_vec();
+    sort_records(&mut sorted);
+    let mut out = String::new();
+    out.push_str(HEADER);
+    out.push('\n');
+    for r in &sorted {
+        let u = &r.unit;
+        let mut curves = r.curves.clone();
+        curves.sort_by(|a, b| (&a.policy, &a.context).cmp(&(&b.policy, &b.context)));
+        for c in &curves {
+            for t in 0..TIME_POINTS.min(c.mean_pct.len()) {
+                let _ = writeln!(
+                    out,
+                    "{},{},{},{},{},{},{},{},{},{},{t},{:.4},{:.4},{}",
+                    u.site,
+                    u.species,
+                    u.init,
+                    u.sigma_target,
+                    u.sigma_context,
+                    u.tau,
+                    u.k,
+                    u.capacity,
+                    c.policy,
+                    c.context,
+                    c.mean_pct[t],
+                    c.std_pct[t],
+                    c.trials
+                );
+            }
+        }
+    }
+    out
+}
+
+/// What a report found.
+#[derive(Debug, Clone)]
+pub struct ReportOutcome {
+    pub complete: usize,
+    pub missing: Vec<String>,
+}
+
+/// Merges the complete units of the experiment recorded in `out` and writes the report.
+pub fn report(out: &Path) -> Result<ReportOutcome> {
+    let spec = state::recorded_experiment(out)?;
+    let all: Vec<Unit> = units::enumerate(&spec)?;
+    let mut records = Vec::new();
+    let mut missing = Vec::new();
+    for u in &all {
+        if state::is_complete(out, u) {
+            records.push(state::read_unit(out, u)?);
+        } else {
+            missing.push(u.id());
+        }
+    }
+    sort_records(&mut records);
+    write_atomic(&out.join("results.csv"), results_csv(&records).as_bytes())?;
+    let figures = crate::report::grid::write_evaluation_figures(out, &records)?;
+    let found = findings::check(&records);
+    let summary = summary_json(&spec, &records, &missing, &found);
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)
+            .expect("JSON of plain values")
+            .as_bytes(),
+    )?;
+    let md = findings::report_md(&spec, &records, &missing, &found, &figures);
+    write_atomic(&out.join("report.md"), md.as_bytes())?;
+    Ok(ReportOutcome {
+        complete: records.len(),
+        missing,
+    })
+}
+
+fn summary_json(
+    spec: &super::spec::ExperimentSpec,
+    records: &[UnitRecord],
+    missing: &[String],
+    found: &[findings::Finding],
+) -> serde_json::Value {
+    let mut totals = serde_json::Map::new();
+    for r in records {
+        for (k, v) in &r.stats {
+            let sum = totals.get(k).and_then(|t| t.as_u64()).unwrap_or(0) + v.as_u64().unwrap_or(0);
+            totals.insert(k.clone(), sum.into());
+        }
+    }
+    let mut sites = serde_json::Map::new();
+    for r in records {
+        sites
+            .entry(r.unit.site.clone())
+            .or_insert_with(|| r.site_info.clone());
+    }
+    let units: Vec<serde_json::Value> = records
+        .iter()
+        .map(|r| {
+            let curves: Vec<serde_json::Value> = r
+                .curves
+                .iter()
+                .map(|c| {
+                    let at: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
+                        .iter()
+                        .map(|&t| {
+                            (format!("t{t}"), serde_json::json!({"mean_pct": c.mean_pct[t], "std_pct": c.std_pct[t]}))
+                        })
+                        .collect();
+                    serde_json::json!({"policy": c.policy, "context": c.context, "trials": c.trials, "at": at})
+                })
+                .collect();
+            serde_json::json!({
+                "id": r.id, "unit": r.unit, "wall_s": r.wall_s, "engine": r.engine,
+                "clicks": {"image": r.clicks_image, "patches": r.clicks_patches},
+                "stats": r.stats, "curves": curves,
+            })
+        })
+        .collect();
+    let engines: std::collections::BTreeSet<&str> =
+        records.iter().map(|r| r.engine.as_str()).collect();
+    serde_json::json!({
+        "reefscout": env!("CARGO_PKG_VERSION"),
+        "experiment": spec,
+        "engine": engines,
+        "sites": sites,
+        "complete": records.len(),
+        "missing": missing,
+        "wall_s_units": records.iter().map(|r| r.wall_s).sum::<f64>(),
+        "stats": totals,
+        "findings": found,
+        "units": units,
+    })
+}

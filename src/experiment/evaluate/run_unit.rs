@@ -1,0 +1,200 @@
+//! The one adapter between `evaluate` and the simulator: load a site source, draw a unit's
+//! initial image, and run one unit through `sim::run_species`. Everything `evaluate` needs
+//! from the simulator passes through this file, so it can be re-pointed at the experiment
+//! layer in one place.
+
+use super::spec::{ExperimentSpec, SiteSource, SiteSpec};
+use super::units::Unit;
+use crate::score::{ScoreEngine, ScoreParams};
+use crate::sim::seeds::Key;
+use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
+use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use crate::site::Site;
+use crate::survey::clicks::{simulate_clicks, ClickParams, Clicks};
+use crate::survey::context::ContextParams;
+use crate::{Error, Result};
+
+/// A site loaded for its units: the site, its hard-substrate counts and what identifies it.
+pub struct LoadedSource {
+    pub site: Site,
+    pub hard: Vec<u32>,
+    /// The site directory and its store's image size and patch size, for clicks files
+    /// (directory sites only).
+    pub dir: Option<DirSite>,
+    /// The model and store identity, for `summary.json`.
+    pub info: serde_json::Value,
+}
+
+/// What a clicks file is read against.
+pub struct DirSite {
+    pub dir: crate::site::manifest::SiteDir,
+    pub size: u32,
+    pub patch: u32,
+    /// Kept open: the store the site's patches come from.
+    _store: crate::store::file::StoreFile,
+}
+
+/// Loads one `[[site]]`. The site keeps the name its source gives it (a synthetic kind's
+/// name, or `site.toml`'s), so its random streams are those of `demo` and `simulate`.
+pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSource> {
+    let (site_data, dir, info) = match &site.source {
+        SiteSource::Synthetic {
+            kind,
+            seed,
+            dim,
+            grid,
+            patch_side,
+        } => {
+            let kind = <SiteKind as clap::ValueEnum>::from_str(kind, false)
+                .map_err(|e| Error::config("site.synthetic", kind, e))?;
+            let s = generate(&SyntheticSpec {
+                seed: *seed,
+                dim: *dim,
+                grid: *grid,
+                patch_side: *patch_side,
+                ..SyntheticSpec::new(kind)
+            })?;
+            let info = serde_json::json!({"synthetic": kind.name(), "seed": seed, "dim": dim,
+                "grid": grid, "patch_side": patch_side});
+            (s, None, info)
+        }
+        SiteSource::Dir { dir } => {
+            let crate::cli::simulate::LoadedSite {
+                dir: site_dir,
+                site: s,
+                store,
+                ..
+            } = crate::cli::simulate::load_site(dir)?;
+            let meta = store.meta();
+            let info = serde_json::json!({
+                "dir": dir.display().to_string(),
+                "store": site_dir.store_path.display().to_string(),
+                "store_sha256": file_sha256(&site_dir.store_path)?,
+                "model": meta.job.model,
+                "model_sha256": meta.job.model_sha256,
+                "dim": meta.dim,
+            });
+            let parts = DirSite {
+                size: meta.job.size as u32,
+                patch: meta.job.patch_size as u32,
+                dir: site_dir,
+                _store: store,
+            };
+            (s, Some(parts), info)
+        }
+    };
+    let hard = hard_substrate_blocks(&site_data, &base_config(spec, &site_data))?;
+    Ok(LoadedSource {
+        site: site_data,
+        hard,
+        dir,
+        info,
+    })
+}
+
+/// The sha256 of a file, streamed.
+fn file_sha256(path: &std::path::Path) -> Result<String> {
+    use sha2::Digest;
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io("open", path, e))?;
+    let mut h = sha2::Sha256::new();
+    std::io::copy(&mut f, &mut h).map_err(|e| Error::io("read", path, e))?;
+    Ok(format!("{:x}", h.finalize()))
+}
+
+/// The simulator's configuration shared by every unit of the experiment at `site`.
+fn base_config(spec: &ExperimentSpec, site: &Site) -> SimConfig {
+    let mut cfg = SimConfig::new(site.store.dim());
+    cfg.seed = spec.seed;
+    cfg.trials = spec.trials;
+    cfg
+}
+
+/// The `init`-th initial image of a site and species. Index 0 is exactly the click draw of
+/// `simulate` and `demo`; the others are drawn from further streams of the same key among
+/// the images richest in the target (at least `n` of them), each a different image.
+pub fn initial_clicks(
+    spec: &ExperimentSpec,
+    src: &LoadedSource,
+    site_spec: &SiteSpec,
+    species: usize,
+    init: usize,
+) -> Result<Clicks> {
+    let site = &src.site;
+    let name = &site.species[species];
+    if let Some(files) = site_spec.clicks.get(name) {
+        let loaded = src
+            .dir
+            .as_ref()
+            .expect("clicks files belong to site directories");
+        return crate::cli::simulate::read_clicks(
+            &files[init],
+            &loaded.dir,
+            loaded.size,
+            loaded.patch,
+        );
+    }
+    let key = Key::new(spec.seed, &site.name, name);
+    let params = ClickParams::default();
+    let first = simulate_clicks(site, species, &params, &mut key.rng("clicks", 0))?;
+    if init == 0 {
+        return Ok(first);
+    }
+    let wide = ClickParams {
+        richest: params.richest.max(spec.initial_images),
+        ..params
+    };
+    let mut chosen = vec![first];
+    for i in 1..=init {
+        let mut rng = key.rng("clicks", i as u64);
+        let mut next = None;
+        for _ in 0..10_000 {
+            let c = simulate_clicks(site, species, &wide, &mut rng)?;
+            if chosen.iter().all(|o| o.image != c.image) {
+                next = Some(c);
+                break;
+            }
+        }
+        chosen.push(next.ok_or_else(|| {
+            Error::input(
+                format!("site {} species {name}", site.name),
+                format!(
+                    "fewer than {} images hold clickable target patches (initial_images = {})",
+                    spec.initial_images, spec.initial_images
+                ),
+            )
+        })?);
+    }
+    Ok(chosen.pop().expect("init ≥ 1 draws"))
+}
+
+/// Runs one unit: every policy and trial of its configuration. The curves and maps carry
+/// the `[[site]]` name.
+pub fn run_unit(
+    spec: &ExperimentSpec,
+    src: &LoadedSource,
+    site_spec: &SiteSpec,
+    unit: &Unit,
+    engine: &dyn ScoreEngine,
+    progress: &dyn Fn(u64),
+) -> Result<SpeciesRun> {
+    let site = &src.site;
+    let species = site.species_index(&unit.species)?;
+    let mut cfg = base_config(spec, site);
+    cfg.policies = spec.policy_specs()?;
+    cfg.params = ScoreParams {
+        sigma: vec![unit.sigma_target as f32, unit.sigma_context as f32],
+        ..ScoreParams::paper(site.store.dim())
+    };
+    cfg.context = ContextParams {
+        k: unit.k,
+        capacity: unit.capacity,
+        tau: unit.tau,
+    };
+    cfg.given_clicks = Some(initial_clicks(spec, src, site_spec, species, unit.init)?);
+    let mut run = run_species(site, species, &src.hard, engine, &cfg, progress)?;
+    run.site = unit.site.clone();
+    for c in &mut run.curves {
+        c.site = unit.site.clone();
+    }
+    Ok(run)
+}

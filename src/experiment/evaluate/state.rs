@@ -1,0 +1,281 @@
+//! What an output folder holds between runs: the recorded experiment (so a folder made from
+//! another experiment is refused), and one folder per completed unit, `units/<id>/`, whose
+//! `unit.json` holds everything the report needs. A unit folder is filled under a temporary
+//! name and renamed into place, so its presence marks a complete unit whatever moment a run
+//! was killed at, and a rerun redoes only the units that are missing.
+
+use super::spec::ExperimentSpec;
+use super::units::Unit;
+use crate::report::write_atomic;
+use crate::sim::curves::RewardCurve;
+use crate::sim::SpeciesRun;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The recorded copy of the experiment file.
+pub const EXPERIMENT_TOML: &str = "experiment.toml";
+/// The experiment's identity: its file's absolute path and the hash of its canonical form.
+pub const EXPERIMENT_JSON: &str = "experiment.json";
+/// The folder of unit folders.
+pub const UNITS: &str = "units";
+/// A complete unit's record inside its folder.
+pub const UNIT_JSON: &str = "unit.json";
+
+#[derive(Debug, Serialize, Deserialize)]
+struct Recorded {
+    name: String,
+    /// The experiment file, absolute (its folder resolves the file's relative paths).
+    path: PathBuf,
+    /// sha256 of the canonical experiment.
+    sha256: String,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    format!("{:x}", sha2::Sha256::digest(bytes))
+}
+
+/// Creates `out` (and `out/units`) and records the experiment there, or checks that `out`
+/// was made from the same experiment: a folder of another one is refused.
+pub fn prepare_out(out: &Path, spec: &ExperimentSpec, text: &str) -> Result<()> {
+    let units = out.join(UNITS);
+    std::fs::create_dir_all(&units).map_err(|e| Error::io("create directory", &units, e))?;
+    let rec_path = out.join(EXPERIMENT_JSON);
+    let sha = sha256_hex(spec.canonical_json().as_bytes());
+    if rec_path.exists() {
+        let rec = read_recorded(out)?;
+        if rec.sha256 != sha {
+            return Err(Error::format(
+                &rec_path,
+                format!(
+                    "{} holds the results of another experiment ({:?}, from {}); use a new --out \
+                     or remove it",
+                    out.display(),
+                    rec.name,
+                    rec.path.display()
+                ),
+            ));
+        }
+        return Ok(());
+    }
+    write_atomic(&out.join(EXPERIMENT_TOML), text.as_bytes())?;
+    let rec = Recorded {
+        name: spec.name.clone(),
+        path: spec.path.clone(),
+        sha256: sha,
+    };
+    write_atomic(
+        &rec_path,
+        serde_json::to_string_pretty(&rec)
+            .expect("JSON of plain values")
+            .as_bytes(),
+    )
+}
+
+fn read_recorded(out: &Path) -> Result<Recorded> {
+    let path = out.join(EXPERIMENT_JSON);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("read", &path, e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::format(&path, format!("not an evaluate record: {e}")))
+}
+
+/// The experiment recorded in `out`, parsed from its copy as if it sat at its original path.
+pub fn recorded_experiment(out: &Path) -> Result<ExperimentSpec> {
+    let rec = read_recorded(out)?;
+    let copy = out.join(EXPERIMENT_TOML);
+    let text = std::fs::read_to_string(&copy).map_err(|e| Error::io("read", &copy, e))?;
+    ExperimentSpec::parse(&text, &rec.path).map_err(|e| {
+        Error::format(
+            &copy,
+            format!("the recorded experiment no longer loads: {e}"),
+        )
+    })
+}
+
+/// A unit's folder.
+pub fn unit_dir(out: &Path, unit: &Unit) -> PathBuf {
+    out.join(UNITS).join(unit.id())
+}
+
+/// Whether a unit is complete in `out`.
+pub fn is_complete(out: &Path, unit: &Unit) -> bool {
+    unit_dir(out, unit).join(UNIT_JSON).is_file()
+}
+
+/// One curve as a unit records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurveRecord {
+    pub policy: String,
+    pub context: String,
+    pub mean_pct: Vec<f64>,
+    pub std_pct: Vec<f64>,
+    pub trials: usize,
+}
+
+/// The per-cell maps of the Fixed buffer, for the heatmaps and the scatter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapsRecord {
+    pub rows: usize,
+    pub cols: usize,
+    pub target: Vec<u32>,
+    pub context: Vec<u32>,
+    pub target_score: Vec<f64>,
+    pub context_score: Vec<f64>,
+    pub gt: Vec<f64>,
+    pub clicked_cell: Option<usize>,
+}
+
+/// Everything a complete unit recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnitRecord {
+    pub id: String,
+    pub unit: Unit,
+    /// The initial image (index in the site's camera order) and its clicked patches.
+    pub clicks_image: usize,
+    pub clicks_patches: Vec<usize>,
+    pub context_sample: Vec<u32>,
+    pub curves: Vec<CurveRecord>,
+    /// The simulator's counters (`RunStats`).
+    pub stats: serde_json::Map<String, serde_json::Value>,
+    pub maps: MapsRecord,
+    pub wall_s: f64,
+    pub engine: String,
+    /// The site's source: synthetic parameters, or the store and model hashes.
+    pub site_info: serde_json::Value,
+}
+
+impl UnitRecord {
+    pub fn new(
+        unit: &Unit,
+        run: &SpeciesRun,
+        wall_s: f64,
+        engine: String,
+        site_info: serde_json::Value,
+    ) -> Self {
+        let stats = match serde_json::to_value(&run.stats).expect("JSON of counters") {
+            serde_json::Value::Object(m) => m,
+            _ => Default::default(),
+        };
+        let m = &run.maps;
+        UnitRecord {
+            id: unit.id(),
+            unit: unit.clone(),
+            clicks_image: run.clicks.image,
+            clicks_patches: run.clicks.patches.clone(),
+            context_sample: run.context_sample.clone(),
+            curves: run
+                .curves
+                .iter()
+                .map(|c| CurveRecord {
+                    policy: c.policy.clone(),
+                    context: c.context.clone(),
+                    mean_pct: c.mean_pct.clone(),
+                    std_pct: c.std_pct.clone(),
+                    trials: c.trials,
+                })
+                .collect(),
+            stats,
+            maps: MapsRecord {
+                rows: m.rows,
+                cols: m.cols,
+                target: m.target.clone(),
+                context: m.context.clone(),
+                target_score: m.target_score.clone(),
+                context_score: m.context_score.clone(),
+                gt: m.gt.clone(),
+                clicked_cell: m.clicked_cell,
+            },
+            wall_s,
+            engine,
+            site_info,
+        }
+    }
+
+    /// The unit's curves as the simulator's type.
+    pub fn reward_curves(&self) -> Vec<RewardCurve> {
+        self.curves
+            .iter()
+            .map(|c| RewardCurve {
+                site: self.unit.site.clone(),
+                species: self.unit.species.clone(),
+                policy: c.policy.clone(),
+                context: c.context.clone(),
+                mean_pct: c.mean_pct.clone(),
+                std_pct: c.std_pct.clone(),
+                trials: c.trials,
+            })
+            .collect()
+    }
+
+    /// The unit as a `SpeciesRun`, for the per-cell figures.
+    pub fn species_run(&self) -> SpeciesRun {
+        let m = &self.maps;
+        SpeciesRun {
+            site: self.unit.site.clone(),
+            species: self.unit.species.clone(),
+            clicks: crate::survey::clicks::Clicks {
+                image: self.clicks_image,
+                patches: self.clicks_patches.clone(),
+            },
+            context_sample: self.context_sample.clone(),
+            curves: self.reward_curves(),
+            stats: Default::default(),
+            maps: crate::sim::CellMaps {
+                rows: m.rows,
+                cols: m.cols,
+                target: m.target.clone(),
+                context: m.context.clone(),
+                target_score: m.target_score.clone(),
+                context_score: m.context_score.clone(),
+                gt: m.gt.clone(),
+                clicked_cell: m.clicked_cell,
+            },
+        }
+    }
+}
+
+static TEMP: AtomicU64 = AtomicU64::new(0);
+
+/// Writes a unit's folder atomically: filled under a hidden temporary name, then renamed
+/// into place. If another worker finished the same unit first, its folder is kept.
+pub fn write_unit(out: &Path, record: &UnitRecord, curves_csv: &str) -> Result<()> {
+    let units = out.join(UNITS);
+    let dest = units.join(&record.id);
+    let tmp = units.join(format!(
+        ".tmp-{}-{}-{}",
+        record.id,
+        std::process::id(),
+        TEMP.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io("create directory", &tmp, e))?;
+    let json = serde_json::to_string(record).expect("JSON of plain values");
+    let filled = write_atomic(&tmp.join("curves.csv"), curves_csv.as_bytes())
+        .and_then(|_| write_atomic(&tmp.join(UNIT_JSON), json.as_bytes()));
+    if let Err(e) = filled {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    match std::fs::rename(&tmp, &dest) {
+        Ok(()) => {
+            crate::report::sync_dir(&units);
+            Ok(())
+        }
+        Err(_) if dest.join(UNIT_JSON).is_file() => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Ok(())
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(Error::io("rename unit folder onto", &dest, e))
+        }
+    }
+}
+
+/// Reads a complete unit's record.
+pub fn read_unit(out: &Path, unit: &Unit) -> Result<UnitRecord> {
+    let path = unit_dir(out, unit).join(UNIT_JSON);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("read", &path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::format(&path, format!("not a unit record: {e}")))
+}

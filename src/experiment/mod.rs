@@ -1,0 +1,2 @@
+//! The experiment layer: what the commands run, beneath the command line.
+pub mod evaluate;

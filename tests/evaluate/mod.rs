@@ -1,0 +1,394 @@
+//! `reefscout evaluate` through the built binary: sharding merges byte-identically, resume
+//! redoes no completed unit, a unit agrees with `simulate`/`run_species`, every bad
+//! experiment file gets one line naming the key and the line, and a real single-node Slurm
+//! runs the array and the dependent report.
+//!
+//! Sites are tiny synthetic reefs (10×10 cells, 9×9 patches, d=32) with 2 trials.
+
+mod slurm;
+
+use crate::common::{reefscout, tempdir};
+use std::path::{Path, PathBuf};
+
+const HEADER: &str = "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials";
+
+/// A small experiment: one sparse site, 3 species, 2 initial images, τ ∈ {5, 25}: 12 units.
+pub(crate) const TINY: &str = r#"name = "tiny"
+seed = 0
+trials = 2
+backend = "cpu"
+initial_images = 2
+
+[[site]]
+name = "sparse"
+synthetic = "sparse"
+dim = 32
+grid = 10
+patch_side = 9
+
+[sweep]
+tau = [5, 25]
+"#;
+
+pub(crate) fn write_exp(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("exp.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+pub(crate) fn ok(args: &[&str]) -> String {
+    let o = reefscout(args);
+    assert!(
+        o.status.success(),
+        "reefscout {args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn units_in(out: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(out.join("units"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The whole experiment in one run, once for the tests that compare against it.
+pub(crate) fn whole() -> &'static (tempfile::TempDir, Vec<u8>) {
+    static RUN: std::sync::OnceLock<(tempfile::TempDir, Vec<u8>)> = std::sync::OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = tempdir();
+        let exp = write_exp(dir.path(), TINY);
+        let out = dir.path().join("out");
+        ok(&[
+            "evaluate",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let csv = std::fs::read(out.join("results.csv")).unwrap();
+        (dir, csv)
+    })
+}
+
+#[test]
+fn whole_run_writes_results_summary_figures_and_report() {
+    let (dir, csv) = whole();
+    let out = dir.path().join("out");
+    let text = String::from_utf8(csv.clone()).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], HEADER);
+    // 12 units × 10 curves × 101 rows.
+    assert_eq!(lines.len(), 1 + 12 * 10 * 101);
+    assert_eq!(units_in(&out).len(), 12);
+    for f in [
+        "summary.json",
+        "report.md",
+        "reward_grid.png",
+        "sensitivity.png",
+        "fixed_vs_running.png",
+        "sweep_tau.png",
+        "heatmap_sparse_gorgonia.png",
+        "scatter_sparse_gorgonia.png",
+    ] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for claim in [
+        "lawnmower at t=40",
+        "Target alone",
+        "Segmentation",
+        "Running",
+        "initial image",
+    ] {
+        assert!(md.contains(claim), "report.md lacks {claim}");
+    }
+    assert!(md.contains("**holds**") || md.contains("**fails**"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], 12);
+    assert!(summary["stats"]["pairs_scored"].as_u64().unwrap() > 0);
+    assert!(summary["units"][0]["curves"][0]["at"]["t40"]["mean_pct"].is_number());
+    // Sorted: (site, species, init, …) never decreases along the rows.
+    let keys: Vec<(String, String, u32)> = lines[1..]
+        .iter()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[1].to_string(), f[2].parse().unwrap())
+        })
+        .collect();
+    assert!(keys.windows(2).all(|w| w[0] <= w[1]));
+    // The plan sees every unit done.
+    let plan = ok(&[
+        "evaluate",
+        dir.path().join("exp.toml").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--plan",
+        "--json",
+    ]);
+    let plan: serde_json::Value = serde_json::from_str(&plan).unwrap();
+    assert_eq!(plan["units"], 12);
+    assert_eq!(plan["done"], 12);
+}
+
+#[test]
+fn shards_merge_byte_identical_and_split_evenly() {
+    let (_, reference) = whole();
+    for n in [1usize, 2, 3, 7] {
+        let dir = tempdir();
+        let exp = write_exp(dir.path(), TINY);
+        let out = dir.path().join("out");
+        let mut sizes = Vec::new();
+        // Shards in reverse order, so the finish order differs from the unit order.
+        for i in (0..n).rev() {
+            let before = units_in_or_empty(&out);
+            let shard = format!("{i}/{n}");
+            let stdout = ok(&[
+                "evaluate",
+                exp.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--shard",
+                &shard,
+            ]);
+            assert!(
+                !out.join("results.csv").exists(),
+                "a shard wrote a report: {stdout}"
+            );
+            sizes.push(units_in(&out).len() - before);
+        }
+        let (lo, hi) = (*sizes.iter().min().unwrap(), *sizes.iter().max().unwrap());
+        assert!(hi - lo <= 1, "N={n}: shard sizes {sizes:?}");
+        assert_eq!(sizes.iter().sum::<usize>(), 12);
+        ok(&["evaluate", "report", out.to_str().unwrap()]);
+        let merged = std::fs::read(out.join("results.csv")).unwrap();
+        assert!(
+            merged == *reference,
+            "N={n}: merged results.csv differs from the whole run"
+        );
+    }
+}
+
+fn units_in_or_empty(out: &Path) -> usize {
+    if out.join("units").is_dir() {
+        units_in(out).len()
+    } else {
+        0
+    }
+}
+
+#[test]
+fn resume_after_a_partial_run_recomputes_nothing_done() {
+    let (_, reference) = whole();
+    let dir = tempdir();
+    let exp = write_exp(dir.path(), TINY);
+    let out = dir.path().join("out");
+    let (e, o) = (exp.to_str().unwrap(), out.to_str().unwrap());
+    ok(&["evaluate", e, "--out", o, "--shard", "1/3"]);
+    let done = units_in(&out);
+    assert_eq!(done.len(), 4);
+    let stamp = |id: &str| {
+        std::fs::metadata(out.join("units").join(id).join("unit.json"))
+            .unwrap()
+            .modified()
+            .unwrap()
+    };
+    let before: Vec<_> = done.iter().map(|id| stamp(id)).collect();
+    let stdout = ok(&["evaluate", e, "--out", o]);
+    assert!(
+        stdout.contains("computed 8 units, 4 already complete"),
+        "{stdout}"
+    );
+    let after: Vec<_> = done.iter().map(|id| stamp(id)).collect();
+    assert_eq!(before, after, "completed units were rewritten");
+    assert!(std::fs::read(out.join("results.csv")).unwrap() == *reference);
+    // A third run computes nothing.
+    let stdout = ok(&["evaluate", e, "--out", o]);
+    assert!(
+        stdout.contains("computed 0 units, 12 already complete"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn resume_after_a_kill_equals_one_run() {
+    let (_, reference) = whole();
+    let dir = tempdir();
+    let exp = write_exp(dir.path(), TINY);
+    let out = dir.path().join("out");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+        .args([
+            "evaluate",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once the first unit is complete (or when it has finished).
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() && start.elapsed().as_secs() < 60 {
+        if out.join("units").is_dir() && units_in(&out).len() >= 3 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let complete = units_in(&out).len();
+    let stdout = ok(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let expected = format!(
+        "computed {} units, {complete} already complete",
+        12 - complete
+    );
+    assert!(stdout.contains(&expected), "{stdout} (expected {expected})");
+    assert!(std::fs::read(out.join("results.csv")).unwrap() == *reference);
+}
+
+#[test]
+fn a_unit_agrees_with_run_species() {
+    use reefscout::score::cpu::CpuEngine;
+    use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
+    use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
+    let (dir, _) = whole();
+    let spec = SyntheticSpec {
+        seed: 0,
+        dim: 32,
+        grid: 10,
+        patch_side: 9,
+        ..SyntheticSpec::new(SiteKind::Sparse)
+    };
+    let site = generate(&spec).unwrap();
+    let mut cfg = SimConfig::new(32);
+    cfg.trials = 2;
+    cfg.context.tau = 25;
+    let hard = hard_substrate_blocks(&site, &cfg).unwrap();
+    let run = run_species(&site, 1, &hard, &CpuEngine::default(), &cfg, &|_| {}).unwrap();
+    let want = reefscout::report::csv::curves_csv(&run.curves);
+    // The unit's curves.csv holds the results columns; drop the unit's own fields.
+    let unit = dir
+        .path()
+        .join("out/units/sparse-orbicella-i0-st0.3-sc0.1-tau25-k25-m200/unit.json");
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(unit).unwrap()).unwrap();
+    let mut got = Vec::new();
+    for c in rec["curves"].as_array().unwrap() {
+        let mean: Vec<f64> = serde_json::from_value(c["mean_pct"].clone()).unwrap();
+        let std: Vec<f64> = serde_json::from_value(c["std_pct"].clone()).unwrap();
+        got.push(reefscout::sim::curves::RewardCurve {
+            site: "sparse".into(),
+            species: "orbicella".into(),
+            policy: c["policy"].as_str().unwrap().into(),
+            context: c["context"].as_str().unwrap().into(),
+            mean_pct: mean,
+            std_pct: std,
+            trials: c["trials"].as_u64().unwrap() as usize,
+        });
+    }
+    assert_eq!(reefscout::report::csv::curves_csv(&got), want);
+    assert_eq!(
+        rec["clicks_image"].as_u64().unwrap() as usize,
+        run.clicks.image
+    );
+}
+
+/// Runs `evaluate` on a bad file and returns its stderr, which must be one error line.
+fn refused(text: &str, out: Option<&Path>) -> String {
+    let dir = tempdir();
+    let exp = write_exp(dir.path(), text);
+    let default_out = dir.path().join("out");
+    let out = out.unwrap_or(&default_out);
+    let o = reefscout(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--plan",
+    ]);
+    assert!(!o.status.success(), "accepted:\n{text}");
+    let err = String::from_utf8_lossy(&o.stderr).trim().to_string();
+    assert_eq!(err.lines().count(), 1, "not one line: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn bad_experiment_files_name_the_key_and_the_line() {
+    let base = "name = \"bad\"\ntrials = 2\n\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\n";
+    let cases: Vec<(String, &[&str])> = vec![
+        (format!("{base}colour = 3\n"), &["line 7", "colour"]),
+        (
+            format!("{base}[sweep]\ntau = []\n"),
+            &["line 8", "sweep.tau", "empty"],
+        ),
+        (
+            format!("{base}dir = \"x\"\n"),
+            &["line 7", "site.dir", "not both"],
+        ),
+        (
+            "name = \"bad\"\n[[site]]\nname = \"d\"\ndir = \"no/such/site\"\n".to_string(),
+            &["line 4", "site.dir", "no/such/site"],
+        ),
+        (
+            format!("{base}species = [\"gorgonia\", \"nemo\"]\n"),
+            &["line 7", "site.species", "nemo"],
+        ),
+        (
+            format!("{base}[sweep]\nk = [25]\ncapacity = [210]\n"),
+            &["line 9", "sweep.capacity", "210"],
+        ),
+        (
+            format!("{base}[sweep]\nsigma_context = [0.1, 1.5]\n"),
+            &["line 8", "sweep.sigma_context", "1.5"],
+        ),
+        (
+            format!("{base}[sweep]\nsigma_target = -0.2\n"),
+            &["line 8", "sweep.sigma_target"],
+        ),
+        (
+            base.replace("sparse", "reefy"),
+            &["line 6", "site.synthetic", "reefy"],
+        ),
+    ];
+    for (text, needles) in &cases {
+        let err = refused(text, None);
+        for n in *needles {
+            assert!(err.contains(n), "error {err:?} lacks {n:?} for:\n{text}");
+        }
+    }
+}
+
+#[test]
+fn a_dir_from_another_experiment_is_refused() {
+    let (dir, _) = whole();
+    let out = dir.path().join("out");
+    let other = TINY.replace("tau = [5, 25]", "tau = [5, 100]");
+    let d2 = tempdir();
+    let exp = write_exp(d2.path(), &other);
+    let o = reefscout(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--shard",
+        "0/2",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr).trim().to_string();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("experiment.json") && err.contains("another experiment"),
+        "{err}"
+    );
+}
