@@ -10,6 +10,13 @@ use std::time::{Duration, Instant};
 
 /// Starts Slurm with the repository's script; the reason on failure.
 fn slurm_up() -> Result<(), String> {
+    // Already up (CI starts it as root before the tests): nothing to do.
+    if let Ok(o) = Command::new("sinfo").args(["-h", "-o", "%t"]).output() {
+        let state = String::from_utf8_lossy(&o.stdout);
+        if o.status.success() && ["idle", "mix", "alloc"].iter().any(|s| state.contains(s)) {
+            return Ok(());
+        }
+    }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/slurm-up.sh");
     let o = Command::new("bash")
         .arg(script)
