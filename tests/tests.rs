@@ -4,6 +4,7 @@ mod architecture;
 mod cli;
 mod common;
 mod embed;
+mod evaluate;
 mod gpu;
 mod online;
 mod pipeline;

@@ -6,6 +6,7 @@
 
 pub mod clicks;
 pub mod demo;
+pub mod evaluate;
 pub mod online;
 pub mod outputs;
 pub mod simulate;

@@ -121,11 +121,23 @@ pub fn reward_plot_png(curves: &[RewardCurve], title: &str) -> crate::Result<Vec
     Ok(png)
 }
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
-type DrawResult =
+pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+pub(crate) type DrawResult =
     Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
 
-fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
+pub(crate) fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
+    let names: Vec<String> = curves.iter().map(label).collect();
+    draw_named(root, curves, &names, title)
+}
+
+/// [`draw`] with each curve's legend text given; a name that is not a known policy draws
+/// from the spare palette (the initial-image sensitivity figure names its curves so).
+pub(crate) fn draw_named(
+    root: &Area<'_>,
+    curves: &[RewardCurve],
+    names: &[String],
+    title: &str,
+) -> DrawResult {
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(root)
         .caption(title, (FONT_FAMILY, 26))
@@ -153,7 +165,15 @@ fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
     let mut spare = 0;
     let colours: Vec<RGBColor> = curves
         .iter()
-        .map(|c| policy_colour(&c.policy.policy_name(), &mut spare))
+        .zip(names)
+        .map(|(c, name)| {
+            let key = if *name == label(c) {
+                c.policy.policy_name()
+            } else {
+                name.clone()
+            };
+            policy_colour(&key, &mut spare)
+        })
         .collect();
     let clamp = |v: f64| v.clamp(0.0, 100.0);
 
@@ -182,7 +202,7 @@ fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
         )))?;
     }
 
-    for (c, &colour) in curves.iter().zip(&colours) {
+    for ((c, &colour), name) in curves.iter().zip(&colours).zip(names) {
         let points: Vec<(f64, f64)> = c
             .mean_pct
             .iter()
@@ -202,7 +222,7 @@ fn draw(root: &Area<'_>, curves: &[RewardCurve], title: &str) -> DrawResult {
         };
         // The legend swatch: two segments, touching for solid lines and apart for dashed.
         let gap = if dashed { 5 } else { 0 };
-        drawn.label(label(c)).legend(move |(x, y)| {
+        drawn.label(name.clone()).legend(move |(x, y)| {
             let style = colour.stroke_width(3);
             EmptyElement::at((x, y))
                 + PathElement::new(vec![(0, 0), (12, 0)], style)
