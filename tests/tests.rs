@@ -4,6 +4,7 @@ mod cli;
 mod common;
 mod embed;
 mod gpu;
+mod label;
 mod pipeline;
 mod rewards;
 mod scoring;

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
-# Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, and onnxruntime from PyPI.
+# Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Debian's Chromium (the label
+# page's browser test drives it headless), and onnxruntime from PyPI.
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -8,6 +9,10 @@ sudo_if_needed() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 if ! ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || ! ldconfig -p | grep -q libvulkan.so.1; then
     sudo_if_needed apt-get update -qq
     sudo_if_needed apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+fi
+if [ ! -x /usr/bin/chromium ]; then
+    sudo_if_needed apt-get update -qq
+    sudo_if_needed apt-get install -y -qq chromium >/dev/null
 fi
 if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
     python3 -m pip install -q onnxruntime==1.31.1

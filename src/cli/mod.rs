@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod demo;
 pub mod embed;
+pub mod label;
 pub mod score;
 pub mod simulate;
 pub mod site;
@@ -39,6 +40,8 @@ pub enum Command {
     Score(score::ScoreArgs),
     /// Time the fused scoring on each backend at named shapes.
     Bench(bench::BenchArgs),
+    /// Serve the operator's label page: click target patches, see detections, save clicks.
+    Label(label::LabelArgs),
 }
 
 /// Runs a parsed command line.
@@ -52,5 +55,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Label(args) => label::run(&args),
     }
 }

@@ -1,0 +1,80 @@
+//! `reefscout label`: serves the operator's label page for a site directory on this
+//! machine. Parses the flags and calls [`crate::label`].
+
+use crate::label::{check_host, ctrl_c, runtime, serve, LabelConfig, LabelState};
+use crate::score::backend::BackendChoice;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct LabelArgs {
+    /// Site directory (site.toml, cameras.csv, labels, images, embedding store).
+    #[arg(long)]
+    pub site: PathBuf,
+    /// The species the page opens with (default: the site's first).
+    #[arg(long)]
+    pub species: Option<String>,
+    /// TCP port (0 picks a free one).
+    #[arg(long, default_value_t = 8787)]
+    pub port: u16,
+    /// Address to bind. Anything but loopback also needs --allow-remote.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Allow a --host other than loopback (the page has no authentication).
+    #[arg(long)]
+    pub allow_remote: bool,
+    /// Default thresholds σ_target,σ_context (the page's slider moves σ_target).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
+    pub sigma: Vec<f32>,
+    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    pub backend: BackendChoice,
+    /// Seed of the context sample's per-image order, as `simulate --seed`.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Patches in the Fixed context sample, as `simulate --k`.
+    #[arg(long, default_value_t = 25)]
+    pub k: usize,
+}
+
+pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
+    let ip = check_host(&args.host, args.allow_remote)?;
+    let sigma = crate::label::state::check_sigma("--sigma", &args.sigma)?;
+    let config = LabelConfig {
+        site: args.site.clone(),
+        species: args.species.clone(),
+        sigma,
+        backend: args.backend,
+        seed: args.seed,
+        k: args.k,
+    };
+    let state = Arc::new(LabelState::load(config)?);
+    if let Some(notice) = &state.notice {
+        eprintln!("{notice}");
+    }
+    let addr = SocketAddr::new(ip, args.port);
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .map_err(|e| anyhow::anyhow!("bind {addr}: {e}"))?;
+        let bound = listener.local_addr()?;
+        if !ip.is_loopback() {
+            eprintln!(
+                "warning: serving on {bound}, reachable from other machines; the page has no \
+                 authentication"
+            );
+        }
+        println!(
+            "reefscout label: site {} ({} images, loaded in {:.1} s) at http://{bound}/ \
+             (Ctrl-C stops)",
+            state.site.name,
+            state.names.len(),
+            state.load_s
+        );
+        serve(listener, state, ctrl_c()).await?;
+        println!("reefscout label: stopped");
+        anyhow::Ok(())
+    })
+}

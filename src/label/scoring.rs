@@ -1,0 +1,149 @@
+//! What one click computes: the clicked image's per-patch target score and classes, and the
+//! site map under the Fixed context buffer, exactly as the simulator would see them.
+//!
+//! The target exemplars are the clicked patches. The Fixed buffer is the simulator's initial
+//! sample: the first K patches of the clicked image, in its seeded per-image order, that the
+//! target alone does not claim (`survey::context::{random_order, first_non_target}` with the
+//! key `sim::seeds::Key` of the seed, site and species). The map gives, per cell, the target
+//! and context detections (patches of each class after the argmax) in the centre sub-block
+//! of the cell's candidate image, which is what the simulator's heatmaps show.
+
+use super::state::LabelState;
+use crate::score::{ExemplarSet, Job, ScoreParams};
+use crate::sim::seeds::Key;
+use crate::survey::context::{first_non_target, random_order};
+use crate::Result;
+use std::time::Instant;
+
+/// One scoring request, already checked against the site.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoreRequest {
+    pub image: usize,
+    /// Clicked patch indices (distinct, in range).
+    pub patches: Vec<usize>,
+    /// `[σ_target, σ_context]`.
+    pub sigma: [f32; 2],
+    /// The species whose seeded sample order is used.
+    pub species: usize,
+    /// Whether to compute the site map too.
+    pub map: bool,
+}
+
+/// The image overlay and, when asked, the site map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scored {
+    /// Per patch of the clicked image: the target cosine-max, clipped at 0.
+    pub target: Vec<f32>,
+    /// Per patch: 0 none, 1 target, 2 context, under the target and the Fixed buffer.
+    pub classes: Vec<u8>,
+    /// The patches of the clicked image in the Fixed buffer.
+    pub context_sample: Vec<u32>,
+    /// Per cell, row-major: target and context detections in the centre sub-block of its
+    /// candidate image.
+    pub cells: Option<(Vec<u32>, Vec<u32>)>,
+    /// Server time of the overlay and of the map, in milliseconds.
+    pub overlay_ms: f64,
+    pub map_ms: f64,
+}
+
+/// Scores one set of clicks. No clicks give zeros everywhere (no exemplar, no detection).
+pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
+    let start = Instant::now();
+    let store = &state.site.store;
+    let (p, dim) = (store.patches(), store.dim());
+    let cells = state.site.grid.cells();
+    if req.patches.is_empty() {
+        return Ok(Scored {
+            target: vec![0.0; p],
+            classes: vec![0; p],
+            context_sample: Vec::new(),
+            cells: req.map.then(|| (vec![0; cells], vec![0; cells])),
+            overlay_ms: 0.0,
+            map_ms: 0.0,
+        });
+    }
+    let epsilon = ScoreParams::epsilon_for_dim(dim);
+    let target = ExemplarSet::from_rows(
+        "clicked patches",
+        req.patches.iter().map(|&q| store.patch(req.image, q)),
+        dim,
+    )?;
+    let engine = state.engine.as_ref();
+    let alone = Job {
+        image: req.image,
+        classes: vec![&target],
+    };
+    let target_scores = engine
+        .class_maxima(store, std::slice::from_ref(&alone))?
+        .pop()
+        .unwrap_or_default();
+    // The target alone decides which patches the context sample may take.
+    let target_only = ScoreParams {
+        sigma: vec![req.sigma[0]],
+        split: 1,
+        epsilon,
+    };
+    let class_t = engine
+        .score(store, std::slice::from_ref(&alone), &target_only)?
+        .pop()
+        .map(|s| s.class)
+        .unwrap_or_default();
+    let key = Key::new(
+        state.config.seed,
+        &state.site.name,
+        &state.site.species[req.species],
+    );
+    let order = random_order(p, &mut key.rng("sample-order", req.image as u64));
+    let picks = first_non_target(&class_t, 1, &order, state.config.k);
+    let context = ExemplarSet::from_rows(
+        "context sample",
+        picks.iter().map(|&q| store.patch(req.image, q as usize)),
+        dim,
+    )?;
+    let both = ScoreParams {
+        sigma: req.sigma.to_vec(),
+        split: 1,
+        epsilon,
+    };
+    let classes = engine
+        .score(
+            store,
+            &[Job {
+                image: req.image,
+                classes: vec![&target, &context],
+            }],
+            &both,
+        )?
+        .pop()
+        .map(|s| s.class)
+        .unwrap_or_default();
+    let overlay_ms = start.elapsed().as_secs_f64() * 1e3;
+
+    let map_start = Instant::now();
+    let cells = if req.map {
+        let jobs: Vec<Job> = (0..state.centre_images.len())
+            .map(|j| Job {
+                image: j,
+                classes: vec![&target, &context],
+            })
+            .collect();
+        let scored = engine.score(&state.centre, &jobs, &both)?;
+        let mut t = Vec::with_capacity(cells);
+        let mut c = Vec::with_capacity(cells);
+        for &row in &state.cell_rows {
+            t.push(scored[row].counts[0]);
+            c.push(scored[row].counts[1]);
+        }
+        Some((t, c))
+    } else {
+        None
+    };
+    Ok(Scored {
+        target: target_scores,
+        classes,
+        context_sample: picks,
+        cells,
+        overlay_ms,
+        map_ms: map_start.elapsed().as_secs_f64() * 1e3,
+    })
+}
