@@ -1,7 +1,7 @@
 //! `reefscout label`: serves the operator's label page for a site directory on this
 //! machine. Parses the flags and calls [`crate::label`].
 
-use crate::label::{check_host, ctrl_c, runtime, serve, LabelConfig, LabelState};
+use crate::label::{check_host, runtime, serve, shutdown_signal, LabelConfig, LabelState};
 use crate::score::backend::BackendChoice;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -60,6 +60,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
             .await
             .map_err(|e| anyhow::anyhow!("bind {addr}: {e}"))?;
         let bound = listener.local_addr()?;
+        let stop = shutdown_signal()?;
         if !ip.is_loopback() {
             eprintln!(
                 "warning: serving on {bound}, reachable from other machines; the page has no \
@@ -73,7 +74,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
             state.names.len(),
             state.load_s
         );
-        serve(listener, state, ctrl_c()).await?;
+        serve(listener, state, stop).await?;
         println!("reefscout label: stopped");
         anyhow::Ok(())
     })

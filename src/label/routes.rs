@@ -121,7 +121,8 @@ fn parse<T: DeserializeOwned>(body: Result<Bytes, BytesRejection>) -> Result<T, 
             ApiError::bad("body", format!("not JSON: {why}"))
         } else if path == "." {
             // A missing or unknown top-level field: serde names it in the message.
-            ApiError::bad(top_level_field(&why).unwrap_or("body"), why)
+            let field = top_level_field(&why).unwrap_or("body").to_string();
+            ApiError::bad(field, why)
         } else {
             ApiError::bad(path, why)
         }

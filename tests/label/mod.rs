@@ -478,8 +478,8 @@ fn label_bad_requests_are_400s_naming_the_field() {
     let cases: Vec<(&str, String, &str)> = vec![
         ("/api/score", "{\"image\": ".into(), "body"),
         ("/api/score", "not json".into(), "body"),
-        ("/api/score", format!("{{\"patches\": [1]}}"), "image"),
-        ("/api/score", format!("{{\"image\": \"nope.jpg\", \"patches\": [1]}}"), "image"),
+        ("/api/score", "{\"patches\": [1]}".into(), "image"),
+        ("/api/score", "{\"image\": \"nope.jpg\", \"patches\": [1]}".into(), "image"),
         ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1, {p}]}}"), "patches[1]"),
         ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [-1]}}"), "patches[0]"),
         ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": \"7\"}}"), "patches"),
