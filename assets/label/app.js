@@ -236,7 +236,7 @@ function heat(s) {
   const r = Math.round(255 * Math.min(1, 0.2 + 1.6 * t));
   const gr = Math.round(255 * Math.max(0, 1.6 * t - 0.6));
   const b = Math.round(255 * Math.max(0, 0.8 - 1.6 * t));
-  return `rgba(${r},${gr},${b},${(0.15 + 0.7 * t).toFixed(3)})`;
+  return `rgba(${r},${gr},${b},${(0.1 + 0.5 * t).toFixed(3)})`;
 }
 
 function drawOverlay() {

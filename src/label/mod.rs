@@ -54,8 +54,8 @@ impl Server {
     /// Binds `addr` (port 0 picks a free port) and serves `state` on a background thread
     /// with its own runtime, until [`Server::stop`] or drop.
     pub fn start(state: Arc<LabelState>, addr: SocketAddr) -> Result<Server> {
-        let listener =
-            std::net::TcpListener::bind(addr).map_err(|e| Error::io("bind", addr.to_string(), e))?;
+        let listener = std::net::TcpListener::bind(addr)
+            .map_err(|e| Error::io("bind", addr.to_string(), e))?;
         listener
             .set_nonblocking(true)
             .map_err(|e| Error::io("bind", addr.to_string(), e))?;
@@ -103,9 +103,9 @@ impl Server {
             let _ = tx.send(());
         }
         match self.thread.take() {
-            Some(t) => t.join().unwrap_or_else(|_| {
-                Err(std::io::Error::other("the label server thread panicked"))
-            }),
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(std::io::Error::other("the label server thread panicked"))),
             None => Ok(()),
         }
     }

@@ -84,7 +84,10 @@ pub fn router(state: Shared) -> Router {
         .route("/api/score", post(score))
         .route("/api/clicks", post(clicks))
         .fallback(|uri: Uri| async move {
-            ApiError::not_found("path", format!("{} is not a route of this page", uri.path()))
+            ApiError::not_found(
+                "path",
+                format!("{} is not a route of this page", uri.path()),
+            )
         })
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .with_state(state)
@@ -93,7 +96,10 @@ pub fn router(state: Shared) -> Router {
 fn asset(name: &str) -> Response {
     match assets::get(name) {
         Some((bytes, mime)) => (
-            [(header::CONTENT_TYPE, mime), (header::CACHE_CONTROL, "no-store")],
+            [
+                (header::CONTENT_TYPE, mime),
+                (header::CACHE_CONTROL, "no-store"),
+            ],
             bytes,
         )
             .into_response(),
@@ -228,9 +234,9 @@ async fn image(
     State(state): State<Shared>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Response, ApiError> {
-    let i = state
-        .image_index(&name)
-        .ok_or_else(|| ApiError::not_found("name", format!("{name:?} is not an image of the site")))?;
+    let i = state.image_index(&name).ok_or_else(|| {
+        ApiError::not_found("name", format!("{name:?} is not an image of the site"))
+    })?;
     send_file(state.image_path(i), mime_of(&name)).await
 }
 
@@ -349,5 +355,7 @@ async fn clicks(
     .map_err(ApiError::internal)?
     .map_err(ApiError::internal)?;
     let command = state.simulate_command(&name, &path, sigma);
-    Ok(Json(json!({"path": path.display().to_string(), "command": command})))
+    Ok(Json(
+        json!({"path": path.display().to_string(), "command": command}),
+    ))
 }

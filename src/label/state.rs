@@ -49,7 +49,11 @@ impl LabelConfig {
 /// Checks a `[σ_target, σ_context]` pair; `field` names it in the error.
 pub fn check_sigma(field: &str, sigma: &[f32]) -> Result<[f32; 2]> {
     match sigma {
-        [t, c] if [t, c].iter().all(|s| s.is_finite() && (0.0..=1.0).contains(*s)) => {
+        [t, c]
+            if [t, c]
+                .iter()
+                .all(|s| s.is_finite() && (0.0..=1.0).contains(*s)) =>
+        {
             Ok([*t, *c])
         }
         [_, _] => Err(Error::config(
@@ -112,16 +116,15 @@ impl LabelState {
             return Err(Error::config("--k", 0, "must be ≥ 1"));
         }
         let (dir, site, size, patch_size) = load(&config.site)?;
-        let species = match &config.species {
-            Some(name) => dir.species_index(name)?,
-            None if dir.species.is_empty() => {
-                return Err(Error::format(
+        let species =
+            match &config.species {
+                Some(name) => dir.species_index(name)?,
+                None if dir.species.is_empty() => return Err(Error::format(
                     &dir.manifest_path,
                     "[ground_truth.species] names no species; the page saves clicks per species",
-                ))
-            }
-            None => 0,
-        };
+                )),
+                None => 0,
+            };
         let side = crate::store::grid_side("site store", site.store.patches())?;
         if side < 3 {
             return Err(Error::input(

@@ -122,6 +122,19 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
         let page = browser.new_page(url.as_str()).await.expect("open the page");
         wait_for(&page, "!!(window.label && window.label.ready)").await;
 
+        // Choose the species, then pick the image from the browser.
+        eval(
+            &page,
+            &format!(
+                "(() => {{ const s = document.getElementById('species'); s.value = {species:?}; \
+                 s.dispatchEvent(new Event('change')); }})()"
+            ),
+        )
+        .await;
+        assert_eq!(
+            eval(&page, "label.species").await,
+            Value::from(species.as_str())
+        );
         // Pick the image from the browser.
         page.find_element(format!("#thumbs li[data-index=\"{image}\"]"))
             .await
@@ -129,7 +142,11 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
             .click()
             .await
             .unwrap();
-        wait_for(&page, &format!("label.image === {image} && label.imageLoaded")).await;
+        wait_for(
+            &page,
+            &format!("label.image === {image} && label.imageLoaded"),
+        )
+        .await;
         let before = overlay_pixels(&page, &[clicks.clone(), drag.clone()].concat()).await;
         let rect = eval(
             &page,
@@ -168,7 +185,10 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
         let cells: Vec<u32> =
             serde_json::from_value(eval(&page, "label.cells.target").await).unwrap();
         assert_eq!(cells.len(), state.site.grid.cells());
-        assert!(cells.iter().sum::<u32>() > 0, "the site map shows no target");
+        assert!(
+            cells.iter().sum::<u32>() > 0,
+            "the site map shows no target"
+        );
 
         // Save with the keyboard.
         page.find_element("body")
@@ -185,7 +205,10 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
         assert_eq!(patches, expected, "the saved file's patches");
         let command = eval(&page, "document.getElementById('command').textContent").await;
         assert!(
-            command.as_str().unwrap().starts_with("reefscout simulate --site "),
+            command
+                .as_str()
+                .unwrap()
+                .starts_with("reefscout simulate --site "),
             "{command}"
         );
         let png = page

@@ -116,7 +116,12 @@ pub fn start(state: Arc<LabelState>) -> Server {
 
 /// One HTTP/1.1 exchange over a fresh connection, with the request target sent verbatim
 /// (so `..` and `%2F` reach the server as written). Returns (status, content type, body).
-pub fn http(addr: SocketAddr, method: &str, target: &str, body: Option<&[u8]>) -> (u16, String, Vec<u8>) {
+pub fn http(
+    addr: SocketAddr,
+    method: &str,
+    target: &str,
+    body: Option<&[u8]>,
+) -> (u16, String, Vec<u8>) {
     let mut s = TcpStream::connect(addr).expect("connect to the label server");
     s.set_read_timeout(Some(std::time::Duration::from_secs(60)))
         .unwrap();
@@ -162,7 +167,10 @@ pub fn http(addr: SocketAddr, method: &str, target: &str, body: Option<&[u8]>) -
 
 pub fn get_json(addr: SocketAddr, target: &str) -> (u16, Value) {
     let (status, _, body) = http(addr, "GET", target, None);
-    (status, serde_json::from_slice(&body).expect("a JSON answer"))
+    (
+        status,
+        serde_json::from_slice(&body).expect("a JSON answer"),
+    )
 }
 
 pub fn post_json(addr: SocketAddr, target: &str, body: &Value) -> (u16, Value) {
@@ -246,7 +254,10 @@ fn label_every_route_answers() {
 
     let (st, ty, bytes) = http(addr, "GET", &format!("/api/images/{name}"), None);
     assert_eq!((st, ty.as_str()), (200, "image/jpeg"));
-    assert_eq!(bytes, std::fs::read(dir.join("images").join(&name)).unwrap());
+    assert_eq!(
+        bytes,
+        std::fs::read(dir.join("images").join(&name)).unwrap()
+    );
     let (st, ty, thumb) = http(addr, "GET", "/api/thumbnail", None);
     assert_eq!((st, ty.as_str()), (200, "image/png"));
     assert_eq!(thumb, std::fs::read(dir.join("ortho_thumb.png")).unwrap());
@@ -348,7 +359,10 @@ fn label_site_map_equals_the_simulators_cell_maps() {
         let (t, c) = scored.cells.unwrap();
         assert_eq!(t, run.maps.target, "target detections, σ {sigma:?}");
         assert_eq!(c, run.maps.context, "context detections, σ {sigma:?}");
-        assert_eq!(scored.context_sample, run.context_sample, "the Fixed sample");
+        assert_eq!(
+            scored.context_sample, run.context_sample,
+            "the Fixed sample"
+        );
         assert!(t.iter().sum::<u32>() > 0, "no target detection at all");
     }
 }
@@ -472,26 +486,79 @@ fn label_bad_requests_are_400s_naming_the_field() {
     let addr = server.addr();
     let raw = |route: &str, body: &str| {
         let (st, _, b) = http(addr, "POST", route, Some(body.as_bytes()));
-        (st, serde_json::from_slice::<Value>(&b).expect("a JSON error"))
+        (
+            st,
+            serde_json::from_slice::<Value>(&b).expect("a JSON error"),
+        )
     };
     let p = SIDE * SIDE;
     let cases: Vec<(&str, String, &str)> = vec![
         ("/api/score", "{\"image\": ".into(), "body"),
         ("/api/score", "not json".into(), "body"),
         ("/api/score", "{\"patches\": [1]}".into(), "image"),
-        ("/api/score", "{\"image\": \"nope.jpg\", \"patches\": [1]}".into(), "image"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1, {p}]}}"), "patches[1]"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [-1]}}"), "patches[0]"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": \"7\"}}"), "patches"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1], \"sigma\": [2, 0.1]}}"), "sigma"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1], \"sigma\": [0.3]}}"), "sigma"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1], \"species\": \"kelp\"}}"), "species"),
-        ("/api/score", format!("{{\"image\": \"{name}\", \"patches\": [1], \"extra\": 1}}"), "extra"),
+        (
+            "/api/score",
+            "{\"image\": \"nope.jpg\", \"patches\": [1]}".into(),
+            "image",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [1, {p}]}}"),
+            "patches[1]",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [-1]}}"),
+            "patches[0]",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": \"7\"}}"),
+            "patches",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [1], \"sigma\": [2, 0.1]}}"),
+            "sigma",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [1], \"sigma\": [0.3]}}"),
+            "sigma",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [1], \"species\": \"kelp\"}}"),
+            "species",
+        ),
+        (
+            "/api/score",
+            format!("{{\"image\": \"{name}\", \"patches\": [1], \"extra\": 1}}"),
+            "extra",
+        ),
         ("/api/clicks", "[]".into(), "body"),
-        ("/api/clicks", format!("{{\"species\": \"{species}\", \"image\": \"../site.toml\", \"patches\": [1]}}"), "image"),
-        ("/api/clicks", format!("{{\"species\": \"{species}\", \"image\": \"{name}\", \"patches\": [{p}]}}"), "patches[0]"),
-        ("/api/clicks", format!("{{\"species\": \"{species}\", \"image\": \"{name}\", \"patches\": []}}"), "patches"),
-        ("/api/clicks", format!("{{\"species\": \"../x\", \"image\": \"{name}\", \"patches\": [1]}}"), "species"),
+        (
+            "/api/clicks",
+            format!(
+                "{{\"species\": \"{species}\", \"image\": \"../site.toml\", \"patches\": [1]}}"
+            ),
+            "image",
+        ),
+        (
+            "/api/clicks",
+            format!("{{\"species\": \"{species}\", \"image\": \"{name}\", \"patches\": [{p}]}}"),
+            "patches[0]",
+        ),
+        (
+            "/api/clicks",
+            format!("{{\"species\": \"{species}\", \"image\": \"{name}\", \"patches\": []}}"),
+            "patches",
+        ),
+        (
+            "/api/clicks",
+            format!("{{\"species\": \"../x\", \"image\": \"{name}\", \"patches\": [1]}}"),
+            "species",
+        ),
     ];
     for (route, body, field) in cases {
         let (st, v) = raw(route, &body);

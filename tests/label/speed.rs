@@ -108,7 +108,8 @@ fn label_speed_on_a_30x30_site_at_d768() {
     let name = state.names[image].clone();
     let server = start(state.clone());
     let post = |map: bool| {
-        let body = serde_json::to_vec(&json!({"image": name, "patches": clicks, "map": map})).unwrap();
+        let body =
+            serde_json::to_vec(&json!({"image": name, "patches": clicks, "map": map})).unwrap();
         let start = Instant::now();
         let (st, _, answer) = http(server.addr(), "POST", "/api/score", Some(&body));
         let wall = start.elapsed().as_secs_f64() * 1e3;
@@ -123,7 +124,9 @@ fn label_speed_on_a_30x30_site_at_d768() {
         overlay.push(v["timing_ms"]["overlay"].as_f64().unwrap());
         overlay_wall.push(w);
         let (v, w) = post(true);
-        map.push(v["timing_ms"]["overlay"].as_f64().unwrap() + v["timing_ms"]["map"].as_f64().unwrap());
+        map.push(
+            v["timing_ms"]["overlay"].as_f64().unwrap() + v["timing_ms"]["map"].as_f64().unwrap(),
+        );
         map_wall.push(w);
         last = v;
     }
@@ -133,7 +136,9 @@ fn label_speed_on_a_30x30_site_at_d768() {
     // every image against the clicks and the Fixed sample.
     let store = &state.site.store;
     let rows = |image: usize, qs: &[usize]| -> Vec<f32> {
-        qs.iter().flat_map(|&q| store.patch(image, q).to_vec()).collect()
+        qs.iter()
+            .flat_map(|&q| store.patch(image, q).to_vec())
+            .collect()
     };
     let sample: Vec<usize> = serde_json::from_value(last["context_sample"].clone()).unwrap();
     let exemplars = tmp.path().join("exemplars.safetensors");
@@ -145,7 +150,10 @@ fn label_speed_on_a_30x30_site_at_d768() {
         ],
     );
     let one = tmp.path().join("one.safetensors");
-    write_tensors(&one, &[("patches", store.image(image).to_vec(), vec![1, 1369, 768])]);
+    write_tensors(
+        &one,
+        &[("patches", store.image(image).to_vec(), vec![1, 1369, 768])],
+    );
     let out = tmp.path().join("scores.safetensors");
     let cli_one: Vec<f64> = (0..3)
         .map(|_| score_cli(&one, &exemplars, "target", "0.3", &out) * 1e3)
