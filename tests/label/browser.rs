@@ -2,7 +2,7 @@
 //! protocol (chromiumoxide). It opens the page, picks an image, clicks three patches and
 //! drags over a fourth area, waits for the overlay and the site map, saves with `s`, and
 //! checks the saved file and the overlay's pixels; then `u` and the arrow keys. A
-//! screenshot goes to `$CARGO_TARGET_TMPDIR/label/page.png`. Without Chromium the test is
+//! screenshot goes to `$CARGO_TARGET_TMPDIR/label/page.png` (and a 720-px copy beside it). Without Chromium the test is
 //! skipped, except under `CI`, where it fails (`tools/setup.sh` installs it).
 
 use super::{covered_patches, load_state, make_site, species_and_image, start};
@@ -223,6 +223,12 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
         std::fs::write(&shot, &png).unwrap();
         let decoded = image::load_from_memory(&png).expect("the screenshot is a PNG");
         assert_eq!(decoded.width(), 1280);
+        // A smaller copy, the size the README shows.
+        decoded
+            .resize(720, 720, image::imageops::FilterType::Triangle)
+            .to_rgb8()
+            .save(shot_dir.join("page-720.png"))
+            .unwrap();
 
         // `u` undoes the drag; the arrow keys step to the next image.
         page.find_element("body")
