@@ -6,6 +6,7 @@ mod common;
 mod embed;
 mod evaluate;
 mod gpu;
+mod label;
 mod online;
 mod pipeline;
 mod rewards;

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
 # Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Slurm and munge (for the
-# single-node Slurm test of `reefscout evaluate`), and onnxruntime from PyPI.
+# single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
+# browser test drives it headless), and onnxruntime from PyPI.
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -13,6 +14,10 @@ fi
 if ! command -v sbatch >/dev/null 2>&1 || ! [ -x /usr/sbin/slurmctld ] || ! [ -x /usr/sbin/munged ]; then
     sudo_if_needed apt-get update -qq
     sudo_if_needed apt-get install -y -qq slurm-wlm munge >/dev/null
+fi
+if [ ! -x /usr/bin/chromium ]; then
+    sudo_if_needed apt-get update -qq
+    sudo_if_needed apt-get install -y -qq chromium >/dev/null
 fi
 if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
     python3 -m pip install -q onnxruntime==1.31.1

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod demo;
 pub mod embed;
 pub mod evaluate;
+pub mod label;
 pub mod online;
 pub mod score;
 pub mod simulate;
@@ -45,6 +46,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run an experiment file's units (sharded, resumable, on Slurm) and report them.
     Evaluate(evaluate::EvaluateArgs),
+    /// Serve the operator's label page: click target patches, see detections, save clicks.
+    Label(label::LabelArgs),
 }
 
 /// Runs a parsed command line.
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Label(args) => label::run(&args),
     }
 }

@@ -186,11 +186,7 @@ fn run_imagery(
     let runs = (0..site.species.len())
         .map(|species| run_species(site, species, &hard, engine, &sim, progress))
         .collect::<crate::Result<Vec<_>>>()?;
-    let store = loaded
-        .store
-        .as_ref()
-        .expect("a directory site has a store file");
-    let meta = store.meta();
+    let meta = loaded.store.meta();
     let summary = serde_json::json!({
         "site": IMAGERY_SITE,
         "dir": site_dir.display().to_string(),

@@ -35,10 +35,7 @@ pub struct Prepared {
 /// Loads the site and resolves the species and the clicks file, before any work.
 pub fn prepare(cfg: &SimulateConfig) -> Result<Prepared> {
     let loaded = load_site(&cfg.site)?;
-    let (dir, store) = (
-        loaded.dir.as_ref().expect("a directory site"),
-        loaded.store.as_ref().expect("a directory site"),
-    );
+    let (dir, store) = (&loaded.dir, &loaded.store);
     let species = dir.species_index(&cfg.species)?;
     let mut sim = cfg.sim.clone();
     sim.epsilon = ScoreParams::epsilon_for_dim(loaded.site.store.dim());
@@ -92,8 +89,8 @@ pub fn write_outputs(
         )?;
     }
     let site = &prepared.loaded.site;
-    let dir = prepared.loaded.dir.as_ref().expect("a directory site");
-    let meta = prepared.loaded.store.as_ref().expect("a store").meta();
+    let dir = &prepared.loaded.dir;
+    let meta = prepared.loaded.store.meta();
     let source = SourceSummary::Directory {
         site: SiteSummary {
             dir: cfg.site.display().to_string(),

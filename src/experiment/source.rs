@@ -17,27 +17,36 @@ pub enum SiteSource {
     Dir(PathBuf),
 }
 
+/// A site as its source gives it.
+pub enum Loaded {
+    Synthetic(Site),
+    Dir(LoadedSite),
+}
+
+impl Loaded {
+    pub fn site(&self) -> &Site {
+        match self {
+            Loaded::Synthetic(site) => site,
+            Loaded::Dir(loaded) => &loaded.site,
+        }
+    }
+}
+
 impl SiteSource {
     /// Generates or loads the site.
-    pub fn load(&self) -> Result<LoadedSite> {
-        match self {
-            SiteSource::Synthetic(spec) => Ok(LoadedSite {
-                site: generate(spec)?,
-                dir: None,
-                store: None,
-                thumbnail: None,
-            }),
-            SiteSource::Dir(dir) => load_site(dir),
-        }
+    pub fn load(&self) -> Result<Loaded> {
+        Ok(match self {
+            SiteSource::Synthetic(spec) => Loaded::Synthetic(generate(spec)?),
+            SiteSource::Dir(dir) => Loaded::Dir(load_site(dir)?),
+        })
     }
 }
 
 /// A loaded site, ready for the simulator, with its orthomosaic thumbnail where it has one.
 pub struct LoadedSite {
     pub site: Site,
-    /// The site directory and its store file, for directory sites.
-    pub dir: Option<SiteDir>,
-    pub store: Option<StoreFile>,
+    pub dir: SiteDir,
+    pub store: StoreFile,
     pub thumbnail: Option<image::RgbImage>,
 }
 
@@ -59,8 +68,8 @@ pub fn load_site(dir: &Path) -> Result<LoadedSite> {
         .transpose()?;
     Ok(LoadedSite {
         site,
-        dir: Some(site_dir),
-        store: Some(store),
+        dir: site_dir,
+        store,
         thumbnail,
     })
 }

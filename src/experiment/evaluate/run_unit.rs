@@ -63,11 +63,7 @@ pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSourc
         }
         SiteSource::Dir { dir } => {
             let loaded = crate::experiment::source::load_site(dir)?;
-            let (s, site_dir, store) = (
-                loaded.site,
-                loaded.dir.expect("a directory site"),
-                loaded.store.expect("a directory site"),
-            );
+            let (s, site_dir, store) = (loaded.site, loaded.dir, loaded.store);
             let meta = store.meta();
             let info = serde_json::json!({
                 "dir": dir.display().to_string(),
