@@ -1,5 +1,6 @@
 //! The one integration-test binary: a module per area, shared helpers in `common`.
 
+mod amx;
 mod cli;
 mod common;
 mod embed;

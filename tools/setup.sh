@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
-# Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, and onnxruntime from PyPI.
+# Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, and from PyPI onnxruntime,
+# oneDNN (the AMX bf16 scoring engine loads its libdnnl.so.3) and OpenVINO (bf16 embedding).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -11,4 +12,10 @@ if ! ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || ! ldconfig -p |
 fi
 if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
     python3 -m pip install -q onnxruntime==1.31.1
+fi
+if ! python3 -c "import os, sys; sys.exit(not os.path.isfile(os.path.join(sys.prefix, 'lib', 'libdnnl.so.3')))" >/dev/null 2>&1; then
+    python3 -m pip install -q onednn-cpu-gomp==2023.2.0
+fi
+if ! python3 -c "import openvino" >/dev/null 2>&1; then
+    python3 -m pip install -q openvino==2026.4.1
 fi

@@ -292,7 +292,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 }
                 engines.push(e);
             }
-            BackendChoice::Cpu | BackendChoice::Gpu => match make_engine(b) {
+            BackendChoice::Cpu | BackendChoice::CpuF32 | BackendChoice::Gpu => match make_engine(b)
+            {
                 Ok((e, _)) => engines.push(e),
                 Err(e) if b == BackendChoice::Gpu => eprintln!("notice: gpu skipped: {e}"),
                 Err(e) => return Err(e.into()),

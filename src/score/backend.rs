@@ -1,6 +1,7 @@
-//! Choosing a scoring backend from `--backend auto|gpu|cpu`, in one place, so every
-//! command picks the same way and says why once.
+//! Choosing a scoring backend from `--backend auto|gpu|cpu|cpu-f32`, in one place, so
+//! every command picks the same way and says why once.
 
+use super::amx::{AmxEngine, NO_AMX_ENV};
 use super::cpu::CpuEngine;
 use super::gpu::{list_adapters, AdapterPreference, GpuContext, GpuEngine};
 use super::ScoreEngine;
@@ -14,15 +15,47 @@ pub enum BackendChoice {
     Auto,
     /// wgpu on any adapter, a CPU one such as lavapipe included; an error where none exists.
     Gpu,
-    /// The CPU engine.
+    /// The fastest exact CPU engine: AMX bf16 where the CPU and oneDNN allow it, otherwise
+    /// the fp32 engine; one notice says which.
     Cpu,
+    /// The fp32 CPU engine, always.
+    CpuF32,
+}
+
+/// The fastest exact CPU engine and the one notice saying which it is: the AMX bf16 engine
+/// unless `REEFSCOUT_NO_AMX=1`, AMX is absent or oneDNN cannot load; else the fp32 one.
+pub fn make_cpu_engine() -> (Box<dyn ScoreEngine>, String) {
+    if std::env::var(NO_AMX_ENV).is_ok_and(|v| !v.is_empty() && v != "0") {
+        return (
+            Box::new(CpuEngine::default()),
+            format!("notice: {NO_AMX_ENV} is set; scoring on the fp32 CPU engine"),
+        );
+    }
+    match AmxEngine::new() {
+        Ok(engine) => {
+            let notice = format!(
+                "notice: scoring on the CPU in bf16 on AMX (oneDNN {} from {}), decisions re-checked exactly",
+                engine.dnnl().version_string(),
+                engine.dnnl().path().display()
+            );
+            (Box::new(engine), notice)
+        }
+        Err(e) => (
+            Box::new(CpuEngine::default()),
+            format!("notice: no AMX bf16 scoring ({e}); using the fp32 CPU engine"),
+        ),
+    }
 }
 
 /// Builds the engine `choice` selects, with an optional one-line notice for the user
-/// (only `auto` falling back to the CPU engine prints one).
+/// (`cpu` says which CPU engine it picked; `auto` says so when it falls back to the CPU).
 pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Option<String>)> {
     match choice {
-        BackendChoice::Cpu => Ok((Box::new(CpuEngine::default()), None)),
+        BackendChoice::CpuF32 => Ok((Box::new(CpuEngine::default()), None)),
+        BackendChoice::Cpu => {
+            let (engine, notice) = make_cpu_engine();
+            Ok((engine, Some(notice)))
+        }
         BackendChoice::Gpu => {
             let ctx = GpuContext::new(AdapterPreference::Any).map_err(|e| match e {
                 Error::Gpu(why) => Error::Gpu(format!("--backend gpu: {why}")),
@@ -34,7 +67,11 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
             .and_then(GpuEngine::from_context)
         {
             Ok(engine) => Ok((Box::new(engine), None)),
-            Err(e) => Ok((Box::new(CpuEngine::default()), Some(fallback_notice(&e)))),
+            Err(e) => {
+                let (engine, cpu) = make_cpu_engine();
+                let cpu = cpu.trim_start_matches("notice: ");
+                Ok((engine, Some(format!("{}; {cpu}", fallback_notice(&e)))))
+            }
         },
     }
 }

@@ -6,9 +6,10 @@
 //! the full score matrix never exists. The max of raw dots is scaled by the patch's inverse
 //! norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which normalises once per patch.
 
+use super::decide::{image_score, redecide_patches};
 use super::{
-    block_of_patch, count_classes, decide, redecide, validate_job_dims, validate_jobs, BackendKind,
-    ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
+    block_of_patch, decide, validate_job_dims, validate_jobs, BackendKind, ExemplarSet, ImageScore,
+    Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
 use crate::Result;
@@ -118,8 +119,9 @@ impl CpuEngine {
         })
     }
 
-    /// Scores rows `first..first+class.len()` of one image into `class`/`score`; returns
-    /// how many were re-decided in f64.
+    /// Scores rows `first..first+class.len()` of one image into `class`/`score` from the
+    /// f32 scores; returns the rows within epsilon of a threshold or a tie, for the f64
+    /// re-decision.
     #[allow(clippy::too_many_arguments)]
     fn score_rows(
         &self,
@@ -130,8 +132,8 @@ impl CpuEngine {
         first: usize,
         class: &mut [u8],
         score: &mut [f32],
-    ) -> u32 {
-        let mut redecided = 0;
+    ) -> Vec<usize> {
+        let mut near = Vec::new();
         self.row_maxima(
             store,
             job.image,
@@ -140,17 +142,14 @@ impl CpuEngine {
             class.len(),
             |r, per_class| {
                 let d = decide(per_class, &params.sigma, params.epsilon);
+                class[r] = d.class;
+                score[r] = d.score;
                 if d.near {
-                    let x = store.patch(job.image, first + r);
-                    (class[r], score[r]) = redecide(x, &job.classes, &params.sigma);
-                    redecided += 1;
-                } else {
-                    class[r] = d.class;
-                    score[r] = d.score;
+                    near.push(first + r);
                 }
             },
         );
-        redecided
+        near
     }
 }
 
@@ -183,23 +182,24 @@ impl ScoreEngine for CpuEngine {
                 let packed = pack(&job.classes, dim);
                 let mut class = vec![0u8; p];
                 let mut score = vec![0.0f32; p];
-                let redecided: u32 = class
+                let near: Vec<Vec<usize>> = class
                     .par_chunks_mut(chunk)
                     .zip(score.par_chunks_mut(chunk))
                     .enumerate()
                     .map(|(i, (cls, sc))| {
                         self.score_rows(store, job, &packed, params, i * chunk, cls, sc)
                     })
-                    .sum();
-                let (counts, block_counts) =
-                    count_classes(&class, &block_of, job.classes.len(), params.split);
-                ImageScore {
-                    class,
-                    score,
-                    counts,
-                    block_counts,
-                    redecided,
-                }
+                    .collect();
+                let mut out = image_score(class, score, &block_of, job.classes.len(), params.split);
+                redecide_patches(
+                    store,
+                    job,
+                    &params.sigma,
+                    &block_of,
+                    &near.concat(),
+                    &mut out,
+                );
+                out
             })
             .collect())
     }

@@ -5,10 +5,14 @@
 //! One trait, [`ScoreEngine`], has a CPU backend ([`cpu`]) and a wgpu backend. Both return
 //! identical class decisions: any patch whose f32 score lies within `epsilon` of a threshold
 //! or of a class tie is re-decided here in f64 ([`decide_exact`]), so float summation order
-//! never changes a decision.
+//! never changes a decision. Engines share that fix-up ([`decide`]); an engine whose first
+//! pass is coarser (the AMX bf16 engine, [`amx`]) widens the band to its proven error
+//! bound ([`ScoreEngine::epsilon`]).
 
+pub mod amx;
 pub mod backend;
 pub mod cpu;
+pub mod decide;
 pub mod gpu;
 pub mod reference;
 pub mod shaders;
@@ -24,6 +28,8 @@ pub struct ExemplarSet {
     dim: usize,
     raw: Vec<f32>,
     unit: Vec<f32>,
+    /// The unit rows in bf16, made on first use by the AMX engine (once per set).
+    bf16: std::sync::OnceLock<amx::bf16::Bf16Rows>,
 }
 
 impl ExemplarSet {
@@ -38,7 +44,12 @@ impl ExemplarSet {
         }
         crate::store::check_finite(what, &raw, dim, "exemplar", None)?;
         let unit = unit_rows(&raw, dim);
-        Ok(Self { dim, raw, unit })
+        Ok(Self {
+            dim,
+            raw,
+            unit,
+            bf16: std::sync::OnceLock::new(),
+        })
     }
 
     /// Builds a set from whole rows, such as patches taken from a store.
@@ -73,6 +84,11 @@ impl ExemplarSet {
     }
     pub fn row(&self, j: usize) -> &[f32] {
         &self.raw[j * self.dim..(j + 1) * self.dim]
+    }
+    /// The unit rows rounded to bf16 with their residual norms, converted once.
+    pub fn bf16(&self) -> &amx::bf16::Bf16Rows {
+        self.bf16
+            .get_or_init(|| amx::bf16::Bf16Rows::from_unit(&self.unit, self.dim))
     }
 }
 
@@ -193,6 +209,14 @@ pub trait ScoreEngine: Send + Sync {
     fn kind(&self) -> BackendKind;
     /// The device in words, for notices and bench records.
     fn describe(&self) -> String;
+    /// The half-width around a threshold or a class tie inside which a value from
+    /// [`ScoreEngine::class_maxima`] may decide differently from the exact cosine, for
+    /// dimension `dim`: callers that decide from those values must re-decide in f64
+    /// within it. f32 engines: [`ScoreParams::epsilon_for_dim`]; the AMX engine: its bf16
+    /// bound ([`amx::bf16::worst_case_bound`]).
+    fn epsilon(&self, dim: usize) -> f32 {
+        ScoreParams::epsilon_for_dim(dim)
+    }
     /// Scores every patch of each job's image against the job's classes.
     fn score(
         &self,
@@ -220,7 +244,7 @@ pub trait ScoreEngine: Send + Sync {
         let params = ScoreParams {
             sigma: vec![0.0],
             split: 1,
-            epsilon: ScoreParams::epsilon_for_dim(store.dim()),
+            epsilon: self.epsilon(store.dim()),
         };
         let mut scored = self.score(store, &single, &params)?.into_iter();
         Ok(jobs

@@ -1,0 +1,423 @@
+//! The AMX scoring engine: the patches × exemplarsᵀ GEMM in bf16 on the CPU's matrix units
+//! (oneDNN's `dnnl_gemm_bf16bf16f32`, loaded at run time), fused with the per-class max,
+//! threshold, argmax and counts, with decisions that stay exactly the f64 reference's.
+//!
+//! The store is normalised and rounded to bf16 once (cached by [`PatchStore::id`]), each
+//! exemplar set once (cached in the set). Every score carries the proven per-row error
+//! bound of [`bf16`]; a patch whose bf16 scores could decide differently within it is
+//! re-scored in f32 as the fp32 engine does, and re-decided in f64 where the f32 scores are
+//! within the f32 epsilon ([`super::decide`]). Work is split into (image, row chunk)
+//! rayon tasks, each one single-threaded oneDNN call, like the fp32 engine.
+
+pub mod bf16;
+pub mod dnnl;
+
+use super::cpu::gemm_nt as sgemm_nt;
+use super::decide::{image_score, redecide_patches, set_decision};
+use super::{
+    block_of_patch, decide, validate_job_dims, validate_jobs, BackendKind, ExemplarSet, ImageScore,
+    Job, ScoreEngine, ScoreParams,
+};
+use crate::store::PatchStore;
+use crate::{Error, Result};
+use bf16::{decide_banded, pair_bound, Bf16Rows};
+use dnnl::Dnnl;
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Set to 1 to force the fp32 CPU engine for `--backend cpu`.
+pub const NO_AMX_ENV: &str = "REEFSCOUT_NO_AMX";
+
+/// Patch rows per task.
+pub const DEFAULT_CHUNK_ROWS: usize = 1024;
+
+/// Stores kept converted at once.
+const CACHED_STORES: usize = 2;
+
+/// Whether this CPU and kernel let this process use AMX bf16 tiles: CPUID leaf 7 reports
+/// AMX-TILE and AMX-BF16, and `arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`
+/// succeeds. `Err` says why not, in a few words.
+pub fn amx_usable() -> std::result::Result<(), String> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let max_leaf = std::arch::x86_64::__cpuid(0).eax;
+        if max_leaf < 7 {
+            return Err("the CPU has no AMX (CPUID leaf 7 missing)".into());
+        }
+        let l7 = std::arch::x86_64::__cpuid_count(7, 0);
+        let (amx_bf16, amx_tile) = (l7.edx >> 22 & 1 == 1, l7.edx >> 24 & 1 == 1);
+        if !(amx_bf16 && amx_tile) {
+            return Err("the CPU has no AMX bf16".into());
+        }
+        const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+        const XFEATURE_XTILEDATA: libc::c_long = 18;
+        // SAFETY: arch_prctl with ARCH_REQ_XCOMP_PERM only asks the kernel for permission.
+        let rc = unsafe {
+            libc::syscall(
+                libc::SYS_arch_prctl,
+                ARCH_REQ_XCOMP_PERM,
+                XFEATURE_XTILEDATA,
+            )
+        };
+        if rc != 0 {
+            return Err(format!(
+                "the kernel refused the AMX tile state (arch_prctl: {})",
+                std::io::Error::last_os_error()
+            ));
+        }
+        Ok(())
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        Err("AMX needs an x86_64 CPU".into())
+    }
+}
+
+/// Counters of how decisions were made, for reports and tests.
+#[derive(Debug, Default)]
+pub struct AmxStats {
+    /// Patches decided.
+    pub patches: AtomicU64,
+    /// Patches inside the bf16 band, re-scored in f32.
+    pub banded: AtomicU64,
+    /// Of those, patches re-decided in f64.
+    pub exact: AtomicU64,
+}
+
+/// The AMX bf16 backend.
+pub struct AmxEngine {
+    dnnl: &'static Dnnl,
+    /// Patch rows per task (default [`DEFAULT_CHUNK_ROWS`]).
+    pub chunk_rows: usize,
+    stores: Mutex<Vec<(u64, Arc<Bf16Rows>)>>,
+    stats: AmxStats,
+}
+
+impl std::fmt::Debug for AmxEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AmxEngine")
+            .field("dnnl", &self.dnnl)
+            .finish()
+    }
+}
+
+/// A job's classes in bf16: `[n, dim]` rows, column ranges and `(R_c, Q_c)` per class.
+struct Packed {
+    bits: Vec<u16>,
+    ranges: Vec<(usize, usize)>,
+    norms: Vec<(f64, f64)>,
+}
+
+fn pack(classes: &[&ExemplarSet], dim: usize) -> Packed {
+    let total: usize = classes.iter().map(|s| s.len()).sum();
+    let mut bits = Vec::with_capacity(total * dim);
+    let mut ranges = Vec::with_capacity(classes.len());
+    let mut norms = Vec::with_capacity(classes.len());
+    for set in classes {
+        let rows = set.bf16();
+        let start = bits.len() / dim;
+        bits.extend_from_slice(&rows.bits);
+        ranges.push((start, start + set.len()));
+        norms.push(rows.class_norms(0, rows.rows()));
+    }
+    Packed {
+        bits,
+        ranges,
+        norms,
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl AmxEngine {
+    /// The engine where AMX is usable and oneDNN loads; `Err` says why not in one line.
+    pub fn new() -> Result<Self> {
+        amx_usable().map_err(Error::Runtime)?;
+        let dnnl = Dnnl::global()?;
+        Ok(Self {
+            dnnl,
+            chunk_rows: DEFAULT_CHUNK_ROWS,
+            stores: Mutex::new(Vec::new()),
+            stats: AmxStats::default(),
+        })
+    }
+
+    /// The loaded oneDNN.
+    pub fn dnnl(&self) -> &Dnnl {
+        self.dnnl
+    }
+
+    pub fn stats(&self) -> &AmxStats {
+        &self.stats
+    }
+
+    /// The store's unit rows in bf16, converted on first use.
+    pub fn store_rows(&self, store: &PatchStore) -> Arc<Bf16Rows> {
+        let mut cache = self.stores.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, rows)) = cache.iter().find(|(id, _)| *id == store.id()) {
+            return rows.clone();
+        }
+        let dim = store.dim();
+        let parts: Vec<Bf16Rows> = (0..store.images())
+            .into_par_iter()
+            .map(|image| {
+                let raw = store.image(image);
+                let inv = store.inv_norms(image);
+                let mut rows = Bf16Rows {
+                    dim,
+                    ..Default::default()
+                };
+                let mut unit = vec![0.0f32; dim];
+                for (row, &s) in raw.chunks_exact(dim).zip(inv) {
+                    for (u, &v) in unit.iter_mut().zip(row) {
+                        *u = (v as f64 * s as f64) as f32;
+                    }
+                    rows.push_row(&unit);
+                }
+                rows
+            })
+            .collect();
+        let mut all = Bf16Rows {
+            dim,
+            ..Default::default()
+        };
+        for part in parts {
+            all.bits.extend_from_slice(&part.bits);
+            all.resid.extend_from_slice(&part.resid);
+            all.norm.extend_from_slice(&part.norm);
+        }
+        let all = Arc::new(all);
+        if cache.len() >= CACHED_STORES {
+            cache.remove(0);
+        }
+        cache.push((store.id(), all.clone()));
+        all
+    }
+
+    /// Runs the bf16 GEMM for rows `first..first+rows` of one image and calls
+    /// `visit(r, maxima, bounds)` with each row's per-class cosine-max (0 for an empty
+    /// class) and its error bounds.
+    #[allow(clippy::too_many_arguments)]
+    fn row_maxima(
+        &self,
+        rows_bf16: &Bf16Rows,
+        patches: usize,
+        image: usize,
+        packed: &Packed,
+        first: usize,
+        rows: usize,
+        mut visit: impl FnMut(usize, &[f32], &[f32]),
+    ) -> Result<()> {
+        let dim = rows_bf16.dim;
+        let n = packed.bits.len() / dim;
+        let base = image * patches + first;
+        let a = &rows_bf16.bits[base * dim..(base + rows) * dim];
+        self.dnnl.single_threaded_here();
+        SCRATCH.with(|cell| {
+            let mut tile = cell.borrow_mut();
+            tile.clear();
+            tile.resize(rows * n, 0.0);
+            self.dnnl
+                .gemm_nt(a, &packed.bits, rows, n, dim, &mut tile)?;
+            let classes = packed.ranges.len();
+            let mut per_class = vec![0.0f32; classes];
+            let mut bounds = vec![0.0f32; classes];
+            for r in 0..rows {
+                let dots = &tile[r * n..(r + 1) * n];
+                let (rx, nx) = (rows_bf16.resid[base + r], rows_bf16.norm[base + r]);
+                for (c, &(lo, hi)) in packed.ranges.iter().enumerate() {
+                    if lo == hi {
+                        per_class[c] = 0.0;
+                        bounds[c] = 0.0;
+                    } else {
+                        per_class[c] = dots[lo..hi].iter().copied().fold(f32::MIN, f32::max);
+                        let (rq, nq) = packed.norms[c];
+                        bounds[c] = pair_bound(rx, nx, rq, nq, dim);
+                    }
+                }
+                visit(r, &per_class, &bounds);
+            }
+            Ok(())
+        })
+    }
+
+    /// Re-scores the banded patches of one job in f32 as the fp32 engine does, sets the
+    /// decisions that f32 settles, and returns those still within the f32 epsilon.
+    fn refine_f32(
+        &self,
+        store: &PatchStore,
+        job: &Job<'_>,
+        params: &ScoreParams,
+        banded: &[usize],
+        block_of: &[u32],
+        out: &mut ImageScore,
+    ) -> Vec<usize> {
+        if banded.is_empty() {
+            return Vec::new();
+        }
+        let dim = store.dim();
+        let mut unit = Vec::new();
+        let mut ranges = Vec::with_capacity(job.classes.len());
+        for set in &job.classes {
+            let start = unit.len() / dim;
+            unit.extend_from_slice(set.unit());
+            ranges.push((start, start + set.len()));
+        }
+        let n = unit.len() / dim;
+        let mut a = Vec::with_capacity(banded.len() * dim);
+        for &i in banded {
+            a.extend_from_slice(store.patch(job.image, i));
+        }
+        let mut dots = vec![0.0f32; banded.len() * n];
+        sgemm_nt(&a, &unit, banded.len(), n, dim, &mut dots);
+        let inv = store.inv_norms(job.image);
+        let mut per_class = vec![0.0f32; ranges.len()];
+        let mut exact = Vec::new();
+        for (k, &i) in banded.iter().enumerate() {
+            let row = &dots[k * n..(k + 1) * n];
+            for (c, &(lo, hi)) in ranges.iter().enumerate() {
+                per_class[c] = if lo == hi {
+                    0.0
+                } else {
+                    row[lo..hi].iter().copied().fold(f32::MIN, f32::max) * inv[i]
+                };
+            }
+            let d = decide(&per_class, &params.sigma, params.epsilon);
+            if d.near {
+                exact.push(i);
+            } else {
+                set_decision(out, block_of, i, d.class, d.score);
+            }
+        }
+        exact
+    }
+}
+
+impl ScoreEngine for AmxEngine {
+    fn kind(&self) -> BackendKind {
+        BackendKind::Cpu
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "cpu ({} threads, amx-bf16, oneDNN {})",
+            rayon::current_num_threads(),
+            self.dnnl.version_string()
+        )
+    }
+
+    fn epsilon(&self, dim: usize) -> f32 {
+        bf16::worst_case_bound(dim).max(ScoreParams::epsilon_for_dim(dim))
+    }
+
+    fn score(
+        &self,
+        store: &PatchStore,
+        jobs: &[Job<'_>],
+        params: &ScoreParams,
+    ) -> Result<Vec<ImageScore>> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let side = validate_jobs(store, jobs, params)?;
+        let block_of = block_of_patch(side, params.split);
+        let p = store.patches();
+        let chunk = self.chunk_rows.max(1);
+        let dim = store.dim();
+        let rows = self.store_rows(store);
+        jobs.par_iter()
+            .map(|job| {
+                let packed = pack(&job.classes, dim);
+                let mut class = vec![0u8; p];
+                let mut score = vec![0.0f32; p];
+                let banded: Vec<Vec<usize>> = class
+                    .par_chunks_mut(chunk)
+                    .zip(score.par_chunks_mut(chunk))
+                    .enumerate()
+                    .map(|(i, (cls, sc))| {
+                        let first = i * chunk;
+                        let mut near = Vec::new();
+                        self.row_maxima(
+                            &rows,
+                            p,
+                            job.image,
+                            &packed,
+                            first,
+                            cls.len(),
+                            |r, s, e| {
+                                let d = decide_banded(s, &params.sigma, e);
+                                cls[r] = d.class;
+                                sc[r] = d.score;
+                                if d.near {
+                                    near.push(first + r);
+                                }
+                            },
+                        )?;
+                        Ok(near)
+                    })
+                    .collect::<Result<_>>()?;
+                let banded = banded.concat();
+                let mut out = image_score(class, score, &block_of, job.classes.len(), params.split);
+                let exact = self.refine_f32(store, job, params, &banded, &block_of, &mut out);
+                redecide_patches(store, job, &params.sigma, &block_of, &exact, &mut out);
+                out.redecided = banded.len() as u32;
+                self.stats.patches.fetch_add(p as u64, Ordering::Relaxed);
+                self.stats
+                    .banded
+                    .fetch_add(banded.len() as u64, Ordering::Relaxed);
+                self.stats
+                    .exact
+                    .fetch_add(exact.len() as u64, Ordering::Relaxed);
+                Ok(out)
+            })
+            .collect()
+    }
+
+    fn class_maxima(&self, store: &PatchStore, jobs: &[Job<'_>]) -> Result<Vec<Vec<f32>>> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        validate_job_dims(store, jobs)?;
+        let p = store.patches();
+        let chunk = self.chunk_rows.max(1);
+        let dim = store.dim();
+        let rows = self.store_rows(store);
+        jobs.par_iter()
+            .map(|job| {
+                let classes = job.classes.len();
+                let packed = pack(&job.classes, dim);
+                let mut by_patch = vec![0.0f32; p * classes];
+                by_patch
+                    .par_chunks_mut(chunk * classes.max(1))
+                    .enumerate()
+                    .try_for_each(|(i, out)| {
+                        let n_rows = out.len() / classes.max(1);
+                        self.row_maxima(
+                            &rows,
+                            p,
+                            job.image,
+                            &packed,
+                            i * chunk,
+                            n_rows,
+                            |r, m, _| {
+                                for (o, v) in out[r * classes..(r + 1) * classes].iter_mut().zip(m)
+                                {
+                                    *o = v.max(0.0);
+                                }
+                            },
+                        )
+                    })?;
+                let mut by_class = vec![0.0f32; p * classes];
+                for q in 0..p {
+                    for c in 0..classes {
+                        by_class[c * p + q] = by_patch[q * classes + c];
+                    }
+                }
+                Ok(by_class)
+            })
+            .collect()
+    }
+}
