@@ -245,13 +245,16 @@ impl AmxEngine {
     }
 
     /// Re-scores the banded patches of one job in f32 as the fp32 engine does, sets the
-    /// decisions that f32 settles, and returns those still within the f32 epsilon.
+    /// decisions that f32 settles, and returns those still within the f32 epsilon. Only the
+    /// classes that can change a row's outcome are re-scored (see [`relevant_classes`]);
+    /// the others enter the f32 decision as −1, below every threshold.
+    #[allow(clippy::too_many_arguments)]
     fn refine_f32(
         &self,
         store: &PatchStore,
         job: &Job<'_>,
         params: &ScoreParams,
-        banded: &[usize],
+        banded: &[Banded],
         block_of: &[u32],
         out: &mut ImageScore,
     ) -> Vec<usize> {
@@ -259,41 +262,80 @@ impl AmxEngine {
             return Vec::new();
         }
         let dim = store.dim();
-        let mut unit = Vec::new();
-        let mut ranges = Vec::with_capacity(job.classes.len());
-        for set in &job.classes {
-            let start = unit.len() / dim;
-            unit.extend_from_slice(set.unit());
-            ranges.push((start, start + set.len()));
-        }
-        let n = unit.len() / dim;
-        let mut a = Vec::with_capacity(banded.len() * dim);
-        for &i in banded {
-            a.extend_from_slice(store.patch(job.image, i));
-        }
-        let mut dots = vec![0.0f32; banded.len() * n];
-        sgemm_nt(&a, &unit, banded.len(), n, dim, &mut dots);
+        let classes = job.classes.len();
         let inv = store.inv_norms(job.image);
-        let mut per_class = vec![0.0f32; ranges.len()];
-        let mut exact = Vec::new();
-        for (k, &i) in banded.iter().enumerate() {
-            let row = &dots[k * n..(k + 1) * n];
-            for (c, &(lo, hi)) in ranges.iter().enumerate() {
-                per_class[c] = if lo == hi {
-                    0.0
-                } else {
-                    row[lo..hi].iter().copied().fold(f32::MIN, f32::max) * inv[i]
-                };
+        // Per (banded row, class): the f32 score, or −1 where the class cannot matter.
+        let mut scores = vec![-1.0f32; banded.len() * classes];
+        for (c, set) in job.classes.iter().enumerate() {
+            let rows: Vec<usize> = (0..banded.len())
+                .filter(|&k| banded[k].relevant & (1u64 << c.min(63)) != 0 || c >= 64)
+                .collect();
+            if rows.is_empty() {
+                continue;
             }
-            let d = decide(&per_class, &params.sigma, params.epsilon);
+            if set.is_empty() {
+                rows.iter().for_each(|&k| scores[k * classes + c] = 0.0);
+                continue;
+            }
+            let mut a = Vec::with_capacity(rows.len() * dim);
+            for &k in &rows {
+                a.extend_from_slice(store.patch(job.image, banded[k].patch));
+            }
+            let m = set.len();
+            let mut dots = vec![0.0f32; rows.len() * m];
+            sgemm_nt(&a, set.unit(), rows.len(), m, dim, &mut dots);
+            for (r, &k) in rows.iter().enumerate() {
+                let best = dots[r * m..(r + 1) * m]
+                    .iter()
+                    .copied()
+                    .fold(f32::MIN, f32::max);
+                scores[k * classes + c] = best * inv[banded[k].patch];
+            }
+        }
+        let mut exact = Vec::new();
+        for (k, b) in banded.iter().enumerate() {
+            let d = decide(
+                &scores[k * classes..(k + 1) * classes],
+                &params.sigma,
+                params.epsilon,
+            );
             if d.near {
-                exact.push(i);
+                exact.push(b.patch);
             } else {
-                set_decision(out, block_of, i, d.class, d.score);
+                set_decision(out, block_of, b.patch, d.class, d.score);
             }
         }
         exact
     }
+}
+
+/// A patch inside the bf16 band, with the classes (bit c for class c; classes past 63 are
+/// always re-scored) whose exact score can change its outcome.
+#[derive(Debug, Clone, Copy)]
+struct Banded {
+    patch: usize,
+    relevant: u64,
+}
+
+/// The classes whose exact score can change a row's outcome, from bf16 scores `s` with
+/// bounds `e`: a class surely below its threshold (`s + e < σ`) scores 0 whatever its exact
+/// value, and a class surely below the lower bound `L` of some surely-kept class (`s + e <
+/// L`, `L = max(s_k − e_k)` over classes with `s_k − e_k > σ_k`) can neither win nor tie.
+pub fn relevant_classes(s: &[f32], sigma: &[f32], e: &[f32]) -> u64 {
+    let lower = s
+        .iter()
+        .zip(sigma)
+        .zip(e)
+        .filter(|((&v, &sig), &ec)| v - ec > sig)
+        .map(|((&v, _), &ec)| v - ec)
+        .fold(f32::NEG_INFINITY, f32::max);
+    let mut mask = 0u64;
+    for (c, ((&v, &sig), &ec)) in s.iter().zip(sigma).zip(e).enumerate().take(64) {
+        if v + ec >= sig && v + ec >= lower {
+            mask |= 1 << c;
+        }
+    }
+    mask
 }
 
 impl ScoreEngine for AmxEngine {
@@ -333,7 +375,7 @@ impl ScoreEngine for AmxEngine {
                 let packed = pack(&job.classes, dim);
                 let mut class = vec![0u8; p];
                 let mut score = vec![0.0f32; p];
-                let banded: Vec<Vec<usize>> = class
+                let banded: Vec<Vec<Banded>> = class
                     .par_chunks_mut(chunk)
                     .zip(score.par_chunks_mut(chunk))
                     .enumerate()
@@ -352,7 +394,10 @@ impl ScoreEngine for AmxEngine {
                                 cls[r] = d.class;
                                 sc[r] = d.score;
                                 if d.near {
-                                    near.push(first + r);
+                                    near.push(Banded {
+                                        patch: first + r,
+                                        relevant: relevant_classes(s, &params.sigma, e),
+                                    });
                                 }
                             },
                         )?;
