@@ -383,9 +383,11 @@ impl<'a> Experiment<'a> {
             .map(|&b| self.pair_scores[&(b, image as u32)].clone())
             .collect();
         let mut class = vec![0u8; p];
+        // The engine's class_maxima may be coarser than f32 (AMX bf16): widen to its bound.
+        let epsilon = params.epsilon.max(self.engine.epsilon(store.dim()));
         for q in 0..p {
             let sc = pairs.iter().map(|s| s[q]).fold(0.0f32, f32::max);
-            let d = decide(&[st[q], sc], &params.sigma, params.epsilon);
+            let d = decide(&[st[q], sc], &params.sigma, epsilon);
             class[q] = if d.near {
                 self.stats.redecided += 1;
                 self.redecide(live, store.patch(image, q))

@@ -378,3 +378,49 @@ fn amx_fallback_forced_by_the_environment() {
     }
     assert_eq!(plain_out, f32_out, "AMX decisions = fp32 decisions");
 }
+
+/// Runs a small demo (d = 64, no imagery) on `backend` and returns its `curves.csv`.
+fn demo_curves(dir: &std::path::Path, backend: &str) -> String {
+    let out = dir.join(format!("demo-{backend}"));
+    let o = crate::common::reefscout(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--trials",
+        "2",
+        "--dim",
+        "64",
+        "--grid",
+        "12",
+        "--patch-side",
+        "25",
+        "--sites",
+        "sparse,uniform",
+        "--no-imagery",
+        "--backend",
+        backend,
+    ]);
+    assert!(
+        o.status.success(),
+        "demo --backend {backend}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::read_to_string(out.join("curves.csv")).unwrap()
+}
+
+#[test]
+fn amx_demo_curves_equal_the_fp32_engine() {
+    if engine("amx_demo_curves_equal_the_fp32_engine").is_none() {
+        return;
+    }
+    let dir = tempdir();
+    let amx = demo_curves(dir.path(), "cpu");
+    let f32_curves = demo_curves(dir.path(), "cpu-f32");
+    assert!(amx.lines().count() > 101, "curves were written");
+    assert_eq!(
+        amx, f32_curves,
+        "curves.csv differs between cpu (AMX) and cpu-f32"
+    );
+}

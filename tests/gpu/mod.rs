@@ -744,8 +744,13 @@ use reefscout::score::BackendKind;
 
 #[test]
 fn backend_choice_gives_the_engine_it_names() {
+    // cpu: the fastest exact CPU engine, with one notice saying which.
     let (cpu, notice) = make_engine(BackendChoice::Cpu).unwrap();
-    assert_eq!((cpu.kind(), notice), (BackendKind::Cpu, None));
+    assert_eq!(cpu.kind(), BackendKind::Cpu);
+    let n = notice.expect("cpu says which engine");
+    assert!(n.starts_with("notice: ") && !n.contains('\n'), "{n}");
+    let (f32_engine, notice) = make_engine(BackendChoice::CpuF32).unwrap();
+    assert_eq!((f32_engine.kind(), notice), (BackendKind::Cpu, None));
     // --backend gpu takes any adapter, lavapipe included.
     let (gpu, notice) = make_engine(BackendChoice::Gpu).unwrap();
     assert_eq!((gpu.kind(), notice), (BackendKind::Gpu, None));
