@@ -197,7 +197,8 @@ fn check(e: &AmxEngine, case: &Case, what: &str) -> (u64, u64) {
                     assert_eq!(g.counts, w.counts, "{what}: counts");
                     assert_eq!(g.block_counts, w.block_counts, "{what}: block counts");
                     for i in 0..g.score.len() {
-                        let bound = e.epsilon(dim);
+                        // Decided scores are f32-accurate, not bf16 (the fp32 engine's tolerance).
+                        let bound = 1e-4;
                         assert!(
                             (g.score[i] - w.score[i]).abs() <= bound,
                             "{what}: score {} vs {}",

@@ -198,8 +198,8 @@ impl AmxEngine {
     }
 
     /// Runs the bf16 GEMM for rows `first..first+rows` of one image and calls
-    /// `visit(r, maxima, bounds)` with each row's per-class cosine-max (0 for an empty
-    /// class) and its error bounds.
+    /// `visit(r, maxima, bounds, dots)` with each row's per-class cosine-max (0 for an
+    /// empty class), its error bounds and the row's bf16 dots with every exemplar.
     #[allow(clippy::too_many_arguments)]
     fn row_maxima(
         &self,
@@ -209,7 +209,7 @@ impl AmxEngine {
         packed: &Packed,
         first: usize,
         rows: usize,
-        mut visit: impl FnMut(usize, &[f32], &[f32]),
+        mut visit: impl FnMut(usize, &[f32], &[f32], &[f32]),
     ) -> Result<()> {
         let dim = rows_bf16.dim;
         let n = packed.bits.len() / dim;
@@ -238,7 +238,7 @@ impl AmxEngine {
                         bounds[c] = pair_bound(rx, nx, rq, nq, dim);
                     }
                 }
-                visit(r, &per_class, &bounds);
+                visit(r, &per_class, &bounds, dots);
             }
             Ok(())
         })
@@ -307,6 +307,35 @@ impl AmxEngine {
         }
         exact
     }
+}
+
+/// The f32 cosine-max of raw row `x` (inverse norm `inv`) against `set`, as the fp32
+/// engine computes it (raw dot with the unit exemplar, times `inv`), over only the
+/// exemplars whose bf16 dot `dots[j]` lies within `2e` of the best: the others cannot be
+/// the max. So the reported score of a decided patch is f32-accurate, not bf16.
+fn f32_class_max(x: &[f32], inv: f32, set: &ExemplarSet, dots: &[f32], e: f32) -> f32 {
+    let best = dots.iter().copied().fold(f32::MIN, f32::max);
+    let mut out = f32::MIN;
+    for (j, &v) in dots.iter().enumerate() {
+        if v >= best - 2.0 * e {
+            out = out.max(dot16(x, &set.unit()[j * set.dim()..(j + 1) * set.dim()]));
+        }
+    }
+    out * inv
+}
+
+/// A dot product with 16 accumulators, so it vectorises.
+fn dot16(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ta, tb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..16 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
 }
 
 /// A patch inside the bf16 band, with the classes (bit c for class c; classes past 63 are
@@ -389,10 +418,20 @@ impl ScoreEngine for AmxEngine {
                             &packed,
                             first,
                             cls.len(),
-                            |r, s, e| {
+                            |r, s, e, dots| {
                                 let d = decide_banded(s, &params.sigma, e);
                                 cls[r] = d.class;
                                 sc[r] = d.score;
+                                if d.class > 0 && !d.near {
+                                    let c = d.class as usize - 1;
+                                    sc[r] = f32_class_max(
+                                        store.patch(job.image, first + r),
+                                        store.inv_norms(job.image)[first + r],
+                                        job.classes[c],
+                                        &dots[packed.ranges[c].0..packed.ranges[c].1],
+                                        e[c],
+                                    );
+                                }
                                 if d.near {
                                     near.push(Banded {
                                         patch: first + r,
@@ -447,7 +486,7 @@ impl ScoreEngine for AmxEngine {
                             &packed,
                             i * chunk,
                             n_rows,
-                            |r, m, _| {
+                            |r, m, _, _| {
                                 for (o, v) in out[r * classes..(r + 1) * classes].iter_mut().zip(m)
                                 {
                                     *o = v.max(0.0);
