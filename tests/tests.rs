@@ -1,5 +1,6 @@
 //! The one integration-test binary: a module per area, shared helpers in `common`.
 
+mod amx;
 mod architecture;
 mod cli;
 mod common;

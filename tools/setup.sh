@@ -2,7 +2,8 @@
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
 # Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Slurm and munge (for the
 # single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
-# browser test drives it headless), and onnxruntime from PyPI.
+# browser test drives it headless), and from PyPI onnxruntime, oneDNN (the AMX bf16
+# scoring engine loads its libdnnl.so.3) and OpenVINO (bf16 embedding).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -21,4 +22,10 @@ if [ ! -x /usr/bin/chromium ]; then
 fi
 if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
     python3 -m pip install -q onnxruntime==1.31.1
+fi
+if ! python3 -c "import os, sys; sys.exit(not os.path.isfile(os.path.join(sys.prefix, 'lib', 'libdnnl.so.3')))" >/dev/null 2>&1; then
+    python3 -m pip install -q onednn-cpu-gomp==2023.2.0
+fi
+if ! python3 -c "import openvino" >/dev/null 2>&1; then
+    python3 -m pip install -q openvino==2026.4.1
 fi

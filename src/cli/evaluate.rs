@@ -64,6 +64,7 @@ fn backend_name(b: BackendChoice) -> &'static str {
         BackendChoice::Auto => "auto",
         BackendChoice::Gpu => "gpu",
         BackendChoice::Cpu => "cpu",
+        BackendChoice::CpuF32 => "cpu-f32",
     }
 }
 

@@ -170,9 +170,11 @@ impl<'a> PairCache<'a> {
             .map(|&b| self.pairs[&(b, image as u32)].clone())
             .collect();
         let mut class = vec![0u8; p];
+        // The engine's class_maxima may be coarser than f32 (AMX bf16): widen to its bound.
+        let epsilon = self.epsilon.max(self.engine.epsilon(store.dim()));
         for (q, out) in class.iter_mut().enumerate() {
             let sc = pairs.iter().map(|s| s[q]).fold(0.0f32, f32::max);
-            let d = decide(&[st[q], sc], &sigma, self.epsilon);
+            let d = decide(&[st[q], sc], &sigma, epsilon);
             *out = if d.near {
                 self.stats.redecided += 1;
                 self.redecide(live, store.patch(image, q))
