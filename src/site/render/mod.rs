@@ -1,0 +1,268 @@
+//! The synthetic reef as imagery: draws a synthetic site's ground plan (its habitat layout
+//! and colony discs, shared with [`super::synthetic::generate`]) into a site directory that
+//! [`super::manifest::SiteDir`] loads, so the real pipeline (embed → simulate) runs on
+//! pixels instead of generated embeddings.
+//!
+//! The orthomosaic is rendered at the camera's resolution (`image_px` over a footprint of
+//! `footprint_cells` cells), with a margin of half a footprint so edge images are complete.
+//! Every pixel is a pure function of its position and the seed: habitats from the plan's
+//! habitat logits perturbed by smooth noise, each with its own texture, then the colonies
+//! drawn over them with their own shapes, then a slow drift of light and tint across the
+//! site. Each camera sits on a cell centre with a few centimetres of jitter (snapped to the
+//! pixel grid and written truthfully to `cameras.csv`); its image is cut from the
+//! orthomosaic and given an exposure, white balance, depth cast, vignette and sensor noise
+//! of its own. Same spec, same bytes.
+
+mod camera;
+mod colonies;
+mod files;
+mod noise;
+mod textures;
+
+use super::synthetic::{Colony, GroundPlan, Habitat, SiteKind, SyntheticSpec, HABITAT_COUNT};
+use crate::report::write_atomic;
+use crate::{Error, Result};
+use camera::{cameras_csv, place_cameras, write_images};
+use colonies::{colony_at, Hit, COLONY_REACH, SHADOW};
+use files::{site_toml, write_rasters};
+use noise::{lerp, mix64, scale, to_u8};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use textures::{habitat_at, habitat_colour, Lattice};
+
+/// Label values of [`SPECIES`] in `labels.png`.
+pub const SPECIES_LABELS: [u8; 3] = [1, 2, 3];
+
+/// The label value of a habitat in `labels.png`: 10 + its index.
+pub fn habitat_label(h: Habitat) -> u8 {
+    10 + h as u8
+}
+
+/// What to render. Defaults give the paper's geometry at DINOv2's input size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderSpec {
+    pub kind: SiteKind,
+    /// Seeds the layout and colonies (as in the synthetic site) and every texture.
+    pub seed: u64,
+    /// Cells per side (default 30).
+    pub grid: usize,
+    /// Side of the site in metres (default 20).
+    pub site_m: f64,
+    /// Side of each square image in pixels (default 518).
+    pub image_px: usize,
+    /// Image footprint in cells per side (default 3).
+    pub footprint_cells: usize,
+    /// Largest camera position jitter in metres along each axis (default 0.03).
+    pub jitter_m: f64,
+    /// JPEG quality of the images (default 90).
+    pub jpeg_quality: u8,
+    /// Longest side of `ortho_thumb.png` (default 1024).
+    pub thumb_px: usize,
+}
+
+impl RenderSpec {
+    /// The synthetic site's layout defaults (seed, grid, size, footprint), rendered at
+    /// DINOv2's input size.
+    pub fn new(kind: SiteKind) -> Self {
+        let layout = SyntheticSpec::new(kind);
+        Self {
+            kind,
+            seed: layout.seed,
+            grid: layout.grid,
+            site_m: layout.site_m,
+            image_px: 518,
+            footprint_cells: layout.footprint_cells,
+            jitter_m: 0.03,
+            jpeg_quality: 90,
+            thumb_px: 1024,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.grid < 2 {
+            return Err(Error::config("grid", self.grid, "must be ≥ 2"));
+        }
+        if !(self.site_m.is_finite() && self.site_m > 0.0) {
+            return Err(Error::config(
+                "site_m",
+                self.site_m,
+                "must be a finite number > 0",
+            ));
+        }
+        if !(16..=4096).contains(&self.image_px) {
+            return Err(Error::config(
+                "image_px",
+                self.image_px,
+                "must be in 16..=4096",
+            ));
+        }
+        if self.footprint_cells < 1 {
+            return Err(Error::config(
+                "footprint_cells",
+                self.footprint_cells,
+                "must be ≥ 1",
+            ));
+        }
+        let half_cell = self.site_m / self.grid as f64 / 2.0;
+        if !(self.jitter_m.is_finite() && (0.0..half_cell).contains(&self.jitter_m)) {
+            return Err(Error::config(
+                "jitter_m",
+                self.jitter_m,
+                format!("must be ≥ 0 and under half a cell ({half_cell} m)"),
+            ));
+        }
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(Error::config(
+                "jpeg_quality",
+                self.jpeg_quality,
+                "must be in 1..=100",
+            ));
+        }
+        if self.thumb_px < 16 {
+            return Err(Error::config("thumb_px", self.thumb_px, "must be ≥ 16"));
+        }
+        Ok(())
+    }
+}
+
+/// What a render produced.
+#[derive(Debug, Clone)]
+pub struct Rendered {
+    pub dir: PathBuf,
+    /// Side of the orthomosaic and label raster in pixels (the grid extent).
+    pub ortho_px: usize,
+    pub px_per_m: f64,
+    pub images: usize,
+    pub colonies: usize,
+    /// Seconds spent in each phase, in order.
+    pub timings: Vec<(&'static str, f64)>,
+}
+
+/// The pixel geometry of a render: the grid extent is `n` px at `ppm` px/m, inside a canvas
+/// with a margin of `margin` px on every side.
+pub(super) struct Geometry {
+    pub(super) n: usize,
+    pub(super) ppm: f64,
+    pub(super) margin: usize,
+    pub(super) side: usize,
+}
+
+impl Geometry {
+    fn new(spec: &RenderSpec) -> Geometry {
+        let cell_m = spec.site_m / spec.grid as f64;
+        let nominal_ppm = spec.image_px as f64 / (cell_m * spec.footprint_cells as f64);
+        let n = ((spec.site_m * nominal_ppm).round() as usize).max(spec.grid);
+        let ppm = n as f64 / spec.site_m;
+        let margin = spec.image_px / 2 + (spec.jitter_m * ppm).ceil() as usize + 2;
+        Geometry {
+            n,
+            ppm,
+            margin,
+            side: n + 2 * margin,
+        }
+    }
+    /// Metres (crate frame) of a canvas pixel's centre along one axis.
+    pub(super) fn metres(&self, i: usize) -> f64 {
+        (i as f64 - self.margin as f64 + 0.5) / self.ppm
+    }
+}
+
+/// Renders the site directory into `out` (created if missing; files are overwritten).
+pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
+    spec.validate()?;
+    let mut synth = SyntheticSpec::new(spec.kind);
+    synth.seed = spec.seed;
+    synth.grid = spec.grid;
+    synth.site_m = spec.site_m;
+    synth.footprint_cells = spec.footprint_cells;
+    let plan = GroundPlan::new(&synth);
+    let geo = Geometry::new(spec);
+    let image_dir = out.join("images");
+    std::fs::create_dir_all(&image_dir)
+        .map_err(|e| Error::io("create directory", &image_dir, e))?;
+
+    let mut timings = Vec::new();
+    let mut clock = std::time::Instant::now();
+    let mut lap = |name: &'static str| {
+        timings.push((name, clock.elapsed().as_secs_f64()));
+        clock = std::time::Instant::now();
+    };
+    let (rgb, labels) = paint(spec, &plan, &geo);
+    lap("paint");
+    write_rasters(spec, &geo, &rgb, &labels, out)?;
+    drop(labels);
+    lap("rasters");
+    let cameras = place_cameras(spec, &geo);
+    write_images(spec, &geo, &rgb, &cameras, &image_dir)?;
+    lap("images");
+    // site.toml last: a directory that has one is complete.
+    write_atomic(
+        &out.join("cameras.csv"),
+        cameras_csv(spec, &geo, &cameras).as_bytes(),
+    )?;
+    write_atomic(&out.join("site.toml"), site_toml(spec).as_bytes())?;
+    Ok(Rendered {
+        dir: out.to_path_buf(),
+        ortho_px: geo.n,
+        px_per_m: geo.ppm,
+        images: cameras.len(),
+        colonies: plan.colonies().len(),
+        timings,
+    })
+}
+
+/// The canvas: RGB and labels, row-major from the north-west corner of the margin.
+fn paint(spec: &RenderSpec, plan: &GroundPlan, geo: &Geometry) -> (Vec<u8>, Vec<u8>) {
+    let seed = mix64(spec.seed ^ 0x005E_ED0F_0A11);
+    let side = geo.side;
+    // The look of the seafloor drifts across the site: strongly at sparse, little at uniform.
+    let drift = match spec.kind {
+        SiteKind::Sparse => 0.22,
+        SiteKind::Uniform => 0.07,
+    };
+    let lattice = Lattice::new(plan, geo, seed, drift);
+    let colonies = plan.colonies();
+    let mut rgb = vec![0u8; side * side * 3];
+    let mut labels = vec![0u8; side * side];
+    rgb.par_chunks_mut(side * 3)
+        .zip(labels.par_chunks_mut(side))
+        .enumerate()
+        .for_each(|(j, (row, label_row))| {
+            let ym = geo.metres(j);
+            let near: Vec<(usize, &Colony)> = colonies
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| (c.y - ym).abs() <= COLONY_REACH * c.r)
+                .collect();
+            let y = ym as f32;
+            for i in 0..side {
+                let xm = geo.metres(i);
+                let x = xm as f32;
+                let fields = lattice.at(xm, ym);
+                let (h1, h2, w) = habitat_at(seed, &fields[..HABITAT_COUNT], x, y);
+                let mut c = habitat_colour(Habitat::ALL[h1], seed, x, y);
+                if w > 0.0 {
+                    c = lerp(c, habitat_colour(Habitat::ALL[h2], seed, x, y), w);
+                }
+                let mut label = habitat_label(Habitat::ALL[h1]);
+                for &(k, col) in &near {
+                    if (col.x - xm).abs() > COLONY_REACH * col.r {
+                        continue;
+                    }
+                    match colony_at(seed, k, col, x, y, c) {
+                        Hit::Inside(colour) => {
+                            c = colour;
+                            label = SPECIES_LABELS[col.species];
+                        }
+                        Hit::Shadow => c = scale(c, SHADOW),
+                        Hit::Miss => {}
+                    }
+                }
+                for ch in 0..3 {
+                    row[3 * i + ch] = to_u8(c[ch] * fields[HABITAT_COUNT + ch]);
+                }
+                label_row[i] = label;
+            }
+        });
+    (rgb, labels)
+}
