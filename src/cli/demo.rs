@@ -37,8 +37,8 @@ pub struct DemoArgs {
     /// Embedding dimension of the synthetic patches (384 ViT-S, 768 ViT-B).
     #[arg(long, default_value_t = DEMO_DIM)]
     pub dim: usize,
-    /// Sites to run (default: both).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = SiteKind::ALL)]
+    /// Sites to run (default: the paper's two, sparse and uniform; also patchy, drift).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = SiteKind::PAPER)]
     pub sites: Vec<SiteKind>,
     #[command(flatten)]
     pub survey: SurveyArgs,

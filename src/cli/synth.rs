@@ -8,7 +8,7 @@ use std::time::Instant;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct SynthArgs {
-    /// Which synthetic site to render.
+    /// Which synthetic site to render (sparse, uniform, patchy or drift).
     #[arg(long, value_enum)]
     pub site: SiteKind,
     /// Site directory to write (created if missing; files are overwritten).

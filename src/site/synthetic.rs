@@ -8,6 +8,15 @@
 //! - `uniform` (like Tektite): a spur-and-groove mosaic in which every habitat, and so every
 //!   species, recurs in patches over the whole site; the look drifts little.
 //!
+//! Two more test the paper's stated limits (they are not in the demo's default):
+//! - `patchy`: four hard-bottom reef patches, each about 2.5 camera footprints across, in a
+//!   plain of sand and seagrass; the gaps between patches are at least 3 footprints wide and
+//!   hold neither target nor context, and every species lives on more than one patch (the
+//!   greedy planner "cannot cross large featureless gaps").
+//! - `drift`: each species' habitat changes from west to east, and the east's habitats do
+//!   not occur in the west, so the context of any one image covers only part of a species'
+//!   range (the case for updating the context buffer).
+//!
 //! The seafloor is a raster at patch resolution. Each raster cell has a habitat drawn from
 //! smooth habitat fields, a coverage by each species' colonies (clustered discs whose
 //! density follows the species' preferred habitats), and a base embedding:
@@ -25,11 +34,15 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-/// Which of the two embedded sites.
+/// Which embedded site.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SiteKind {
     Sparse,
     Uniform,
+    /// Reef patches across wide featureless gaps.
+    Patchy,
+    /// Habitat associations that change from west to east.
+    Drift,
 }
 
 impl SiteKind {
@@ -37,16 +50,27 @@ impl SiteKind {
         match self {
             SiteKind::Sparse => "sparse",
             SiteKind::Uniform => "uniform",
+            SiteKind::Patchy => "patchy",
+            SiteKind::Drift => "drift",
         }
     }
-    pub const ALL: [SiteKind; 2] = [SiteKind::Sparse, SiteKind::Uniform];
+    /// Every embedded site.
+    pub const ALL: [SiteKind; 4] = [
+        SiteKind::Sparse,
+        SiteKind::Uniform,
+        SiteKind::Patchy,
+        SiteKind::Drift,
+    ];
+    /// The two sites shaped like the paper's (the demo's default).
+    pub const PAPER: [SiteKind; 2] = [SiteKind::Sparse, SiteKind::Uniform];
 }
 
 /// The three target species, in the order of every per-species array.
 pub const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];
 
 /// Habitats of the model; the first three are soft bottom, the rest hard substrate.
-/// Rock is hard but favoured by no target, so hard substrate is not the targets' habitat.
+/// Rock is hard but favoured by no target (except at `drift`, where Orbicella takes to it
+/// in the east), so hard substrate is not the targets' habitat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum Habitat {
@@ -61,7 +85,7 @@ pub enum Habitat {
 }
 const HABITATS: usize = 7;
 /// How many habitats the model has (the length of [`Habitat::ALL`]).
-pub(crate) const HABITAT_COUNT: usize = HABITATS;
+pub const HABITAT_COUNT: usize = HABITATS;
 
 impl Habitat {
     pub fn is_hard(self) -> bool {
@@ -284,6 +308,90 @@ fn layout(kind: SiteKind, rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
                 style_centres: 18,
             }
         }
+        SiteKind::Patchy => patchy_layout(site_m),
+        SiteKind::Drift => drift_layout(rng, site_m),
+    }
+}
+
+/// A field that is `level` everywhere (one bump far wider than the site).
+fn level(level: f64, site_m: f64) -> (f64, f64, f64, f64) {
+    (site_m / 2.0, site_m / 2.0, 1e4 * site_m, level)
+}
+
+/// Sand's level at `patchy` and `drift`: high enough that a habitat with no field of its own
+/// keeps a share of about 4·10⁻⁶ (e^(−β·2.5)), so a gap holds no stray reef ground.
+const PLAIN_LEVEL: f64 = 2.5;
+
+/// `patchy`: four reef patches at the corners of a square, 13 m apart (site of 20 m), each a
+/// core bump and a ring of four bumps 1.4 m out (σ 1 m, amplitude 3.5), about 4.8 m across;
+/// sand everywhere at [`PLAIN_LEVEL`] and seagrass meadows in the gaps. Patch habitats:
+/// NW reef and pavement, NE pavement and rubble, SW reef and rubble, SE all four (sponge at
+/// its core), so each species has two or three patches.
+fn patchy_layout(site_m: f64) -> Layout {
+    let s = site_m / 20.0;
+    let (sand, grass, rubble, pave, reef, sponge) = (0, 1, 2, 3, 4, 5);
+    let mut habitat: [Field; HABITATS] = Default::default();
+    habitat[sand].0.push(level(PLAIN_LEVEL, site_m));
+    for (x, y) in [
+        (10.0, 3.5),
+        (10.0, 16.5),
+        (3.5, 10.0),
+        (16.5, 10.0),
+        (10.0, 10.0),
+    ] {
+        habitat[grass].0.push((x * s, y * s, 1.5 * s, 2.8));
+    }
+    // (centre, core habitat, ring habitats east, south, west, north)
+    let patches: [((f64, f64), usize, [usize; 4]); 4] = [
+        ((3.5, 3.5), reef, [pave, reef, pave, reef]),
+        ((16.5, 3.5), pave, [rubble, pave, rubble, pave]),
+        ((3.5, 16.5), reef, [rubble, reef, rubble, rubble]),
+        ((16.5, 16.5), sponge, [pave, reef, rubble, pave]),
+    ];
+    for ((cx, cy), core, ring) in patches {
+        habitat[core].0.push((cx * s, cy * s, s, 3.5));
+        for (k, h) in ring.into_iter().enumerate() {
+            let a = k as f64 * std::f64::consts::FRAC_PI_2;
+            let (x, y) = (cx + 1.4 * a.cos(), cy + 1.4 * a.sin());
+            habitat[h].0.push((x * s, y * s, s, 3.5));
+        }
+    }
+    Layout {
+        habitat,
+        style_scale_m: 2.5 * s,
+        style_centres: 24,
+    }
+}
+
+/// `drift`: sand everywhere at [`PLAIN_LEVEL`]; pavement, reef and rubble bumps in the west
+/// (x under 42% of the side), sponge, rock and seagrass bumps in the east (x over 58%), each
+/// σ 1.2–2 m (site of 20 m) and amplitude 2.8–3.6, seeded.
+fn drift_layout(rng: &mut ChaCha8Rng, site_m: f64) -> Layout {
+    let s = site_m / 20.0;
+    let mut habitat: [Field; HABITATS] = Default::default();
+    habitat[0].0.push(level(PLAIN_LEVEL, site_m));
+    let west = 0.0..0.42 * site_m;
+    let east = 0.58 * site_m..site_m;
+    for (h, n, xs) in [
+        (3, 5, west.clone()),
+        (4, 5, west.clone()),
+        (2, 4, west),
+        (5, 5, east.clone()),
+        (6, 5, east.clone()),
+        (1, 4, east),
+    ] {
+        for _ in 0..n {
+            let x = rng.random_range(xs.clone());
+            let y = rng.random_range(0.0..site_m);
+            let r = rng.random_range(1.2..2.0) * s;
+            let a = rng.random_range(2.8..3.6);
+            habitat[h].0.push((x, y, r, a));
+        }
+    }
+    Layout {
+        habitat,
+        style_scale_m: 3.0 * s,
+        style_centres: 20,
     }
 }
 
@@ -406,26 +514,26 @@ fn appearance(dim: usize, style_centres: usize) -> Appearance {
 }
 
 /// A colony disc of one species (metres, x east, y south from the site's north-west corner).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Colony {
-    pub(crate) x: f64,
-    pub(crate) y: f64,
-    pub(crate) r: f64,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Colony {
+    pub x: f64,
+    pub y: f64,
+    pub r: f64,
     /// Index into [`SPECIES`].
-    pub(crate) species: usize,
+    pub species: usize,
 }
 
 /// What a synthetic site is laid out from, before any embedding: its habitat fields and
 /// its colony discs. [`generate`] builds embeddings from it and the renderer
 /// (`site::render`) draws imagery from it, so both follow one layout.
-pub(crate) struct GroundPlan {
+pub struct GroundPlan {
     layout: Layout,
     colonies: Vec<Colony>,
 }
 
 impl GroundPlan {
     /// The plan of `spec`'s site; depends on its kind, seed and side only.
-    pub(crate) fn new(spec: &SyntheticSpec) -> GroundPlan {
+    pub fn new(spec: &SyntheticSpec) -> GroundPlan {
         let mut rng = stream(spec.seed, 0, spec.kind as u64);
         let layout = layout(spec.kind, &mut rng, spec.site_m);
         let colonies = colonies(&layout, spec, &mut rng);
@@ -444,8 +552,29 @@ impl GroundPlan {
     pub(crate) fn style_scale_m(&self) -> f64 {
         self.layout.style_scale_m
     }
-    pub(crate) fn colonies(&self) -> &[Colony] {
+    pub fn colonies(&self) -> &[Colony] {
         &self.colonies
+    }
+    /// The habitat mixture at (x, y) (metres, x east, y south from the north-west corner):
+    /// each habitat's share, in [`Habitat::ALL`] order, summing to 1.
+    pub fn habitat_mixture(&self, x: f64, y: f64) -> [f64; HABITATS] {
+        composition(&self.layout, x, y)
+    }
+}
+
+/// A species' habitat preferences at a site: the species model's, except at `drift`, where
+/// each species has a western habitat and an eastern one that the west lacks.
+fn site_prefers(kind: SiteKind, species: usize, model: &SpeciesModel) -> [f64; HABITATS] {
+    if kind != SiteKind::Drift {
+        return model.prefers;
+    }
+    match species {
+        // Gorgonia: pavement in the west, sponge gardens in the east.
+        0 => [0.0, 0.0, 0.05, 1.0, 0.15, 1.0, 0.0],
+        // Orbicella: reef framework in the west, boulders (rock) in the east.
+        1 => [0.0, 0.0, 0.0, 0.15, 1.0, 0.0, 1.0],
+        // Antillogorgia: rubble and pavement in the west, seagrass beds in the east.
+        _ => [0.0, 0.9, 1.0, 0.5, 0.0, 0.0, 0.0],
     }
 }
 
@@ -453,9 +582,10 @@ fn colonies(layout: &Layout, spec: &SyntheticSpec, rng: &mut ChaCha8Rng) -> Vec<
     let m = spec.site_m;
     let mut out = Vec::new();
     for (s, model) in species_models().iter().enumerate() {
+        let prefers = site_prefers(spec.kind, s, model);
         let density = |x: f64, y: f64| -> f64 {
             let c = composition(layout, x, y);
-            c.iter().zip(&model.prefers).map(|(c, p)| p * c * c).sum()
+            c.iter().zip(&prefers).map(|(c, p)| p * c * c).sum()
         };
         let mut placed = 0;
         let mut tries = 0;

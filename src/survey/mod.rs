@@ -6,5 +6,6 @@
 
 pub mod clicks;
 pub mod context;
+pub mod planner;
 pub mod policy;
 pub mod segmentation;

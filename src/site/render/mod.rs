@@ -216,9 +216,12 @@ fn paint(spec: &RenderSpec, plan: &GroundPlan, geo: &Geometry) -> (Vec<u8>, Vec<
     let seed = mix64(spec.seed ^ 0x005E_ED0F_0A11);
     let side = geo.side;
     // The look of the seafloor drifts across the site: strongly at sparse, little at uniform.
+    // (At drift it is the habitats that change from west to east, not so much the light.)
     let drift = match spec.kind {
         SiteKind::Sparse => 0.22,
         SiteKind::Uniform => 0.07,
+        SiteKind::Patchy => 0.1,
+        SiteKind::Drift => 0.15,
     };
     let lattice = Lattice::new(plan, geo, seed, drift);
     let colonies = plan.colonies();
