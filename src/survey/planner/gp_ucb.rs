@@ -14,11 +14,12 @@
 //! Each step it moves toward the unvisited cell within H moves (Chebyshev) with the best
 //! `μ + β·σ − travel·s·(d − 1)`, `d` being the moves to get there.
 //!
-//! Updates are incremental: a newly seen cell extends the Cholesky factor of `K + σ²I` by
-//! one row (a forward solve, O(n²) for n training cells), and the posterior variance of
-//! every cell is kept and downdated by that point's rank-one term (O(cells·n)); a value
-//! that changes for a cell already seen only changes `y`, so the mean's weights are two
-//! triangular solves (O(n²)). There is never a full refit.
+//! Updates are incremental: the cells newly seen in an image extend the Cholesky factor of
+//! `K + σ²I` by a block of rows (one forward and one backward pass over the factor, O(n²)
+//! for n training cells), and the posterior variance of every cell is kept and downdated
+//! by their rank-|J| term, computed through the separable kernel in O(cells·(rows + cols));
+//! a value that changes for a cell already seen only changes `y`, so the mean's weights are
+//! two triangular solves (O(n²)). There is never a full refit.
 
 use super::{PlanInput, Planner, PlannerKind, BLOCKS, SPLIT};
 use crate::site::{Cell, Grid};
@@ -137,6 +138,33 @@ impl GpUcbPlanner {
         self.kr[a.row.abs_diff(b.row)] * self.kc[a.col.abs_diff(b.col)]
     }
 
+    /// Solves `L v = b` in place for several right-hand sides, in one pass over `L`.
+    fn forward_many(&self, bs: &mut [Vec<f64>]) {
+        let n = bs.first().map_or(0, |b| b.len());
+        for i in 0..n {
+            let row = &self.chol[i * (i + 1) / 2..(i + 1) * (i + 2) / 2];
+            for b in bs.iter_mut() {
+                let dot: f64 = row[..i].iter().zip(&b[..i]).map(|(l, v)| l * v).sum();
+                b[i] = (b[i] - dot) / row[i];
+            }
+        }
+    }
+
+    /// Solves `Lᵀ x = v` in place for several right-hand sides, in one pass over `L`.
+    fn backward_many(&self, vs: &mut [Vec<f64>]) {
+        let n = vs.first().map_or(0, |v| v.len());
+        for i in (0..n).rev() {
+            let row = &self.chol[i * (i + 1) / 2..(i + 1) * (i + 2) / 2];
+            for v in vs.iter_mut() {
+                v[i] /= row[i];
+                let xi = v[i];
+                for (vk, l) in v[..i].iter_mut().zip(&row[..i]) {
+                    *vk -= l * xi;
+                }
+            }
+        }
+    }
+
     /// Solves `L v = b` in place.
     fn forward(&self, b: &mut [f64]) {
         for i in 0..b.len() {
@@ -158,43 +186,99 @@ impl GpUcbPlanner {
         }
     }
 
-    /// Adds a newly seen cell as a training point: one Cholesky row, and the rank-one
-    /// downdate of every cell's variance.
-    fn add_point(&mut self, c: Cell, value: f64) {
-        let n = self.points.len();
-        let mut v: Vec<f64> = self.points.iter().map(|&p| self.k(p, c)).collect();
-        self.forward(&mut v);
-        let d = 1.0 + self.params.noise - v.iter().map(|x| x * x).sum::<f64>();
+    /// Adds the newly seen cells of one image as training points: a block extension of the
+    /// Cholesky factor, `[[L, 0], [Vᵀ, C]]` with `V = L⁻¹·K(X, J)` and `C = chol(K(J, J) +
+    /// σ²I − VᵀV)`, and the rank-|J| downdate of every cell's variance by the posterior
+    /// covariance before J, `K_n(x, J) = k(x, J) − k(x, X)·W` with `W = L⁻ᵀV`.
+    fn add_points(&mut self, new: &[(Cell, f64)]) {
+        let (n, p) = (self.points.len(), new.len());
+        if p == 0 {
+            return;
+        }
+        let mut v: Vec<Vec<f64>> = new
+            .iter()
+            .map(|&(c, _)| self.points.iter().map(|&q| self.k(q, c)).collect())
+            .collect();
+        self.forward_many(&mut v);
         let mut w = v.clone();
-        self.backward(&mut w);
-        // k_n(x, c) = k(x, c) − Σ_i k(x, X_i)·w_i, the posterior covariance before c.
-        let (cols, points) = (self.grid.cols, &self.points);
-        let mut a = vec![0.0; n];
-        for r in 0..self.grid.rows {
-            for (ai, (p, wi)) in a.iter_mut().zip(points.iter().zip(&w)) {
-                *ai = self.kr[r.abs_diff(p.row)] * wi;
-            }
-            for col in 0..cols {
-                let x = Cell { row: r, col };
-                let s: f64 = a
-                    .iter()
-                    .zip(points)
-                    .map(|(ai, p)| ai * self.kc[col.abs_diff(p.col)])
-                    .sum();
-                let kn = self.k(x, c) - s;
-                self.var[r * cols + col] -= kn * kn / d;
+        self.backward_many(&mut w);
+        // S = K(J, J) + σ²I − VᵀV and its Cholesky factor C (p × p, dense).
+        let mut c = vec![vec![0.0; p]; p];
+        for a in 0..p {
+            for b in 0..=a {
+                let dot: f64 = v[a].iter().zip(&v[b]).map(|(x, y)| x * y).sum();
+                let noise = if a == b { self.params.noise } else { 0.0 };
+                let mut s = self.k(new[a].0, new[b].0) + noise - dot;
+                s -= (0..b).map(|k| c[a][k] * c[b][k]).sum::<f64>();
+                c[a][b] = if a == b { s.sqrt() } else { s / c[b][b] };
             }
         }
-        self.chol.extend_from_slice(&v);
-        self.chol.push(d.sqrt());
-        self.slot[self.grid.index(c)] = Some(n);
-        self.points.push(c);
-        self.sum.push(value);
-        self.count.push(1);
+        // K_n(·, J) on the whole grid; k(x, X)·W by the separable kernel, as Kr·M·Kc.
+        let (rows, cols) = (self.grid.rows, self.grid.cols);
+        let kn: Vec<Vec<f64>> = (0..p)
+            .map(|a| {
+                let mut m = vec![0.0; rows * cols];
+                for (q, wq) in self.points.iter().zip(&w[a]) {
+                    m[q.row * cols + q.col] = *wq;
+                }
+                let smooth = self.separable(&m);
+                (0..rows * cols)
+                    .map(|i| self.k(self.grid.cell(i), new[a].0) - smooth[i])
+                    .collect()
+            })
+            .collect();
+        let mut z = vec![0.0; p];
+        for (i, var) in self.var.iter_mut().enumerate() {
+            // z = C⁻¹·K_n(J, x); the variance drops by |z|².
+            for a in 0..p {
+                let s: f64 = (0..a).map(|k| c[a][k] * z[k]).sum();
+                z[a] = (kn[a][i] - s) / c[a][a];
+            }
+            *var -= z.iter().map(|x| x * x).sum::<f64>();
+        }
+        for (a, &(cell, value)) in new.iter().enumerate() {
+            self.chol.extend_from_slice(&v[a]);
+            self.chol.extend_from_slice(&c[a][..=a]);
+            self.slot[self.grid.index(cell)] = Some(n + a);
+            self.points.push(cell);
+            self.sum.push(value);
+            self.count.push(1);
+        }
+    }
+
+    /// `Σ_{r', c'} kr[|r − r'|]·kc[|c − c'|]·m[r'][c']` for every cell: the unit kernel
+    /// applied to a grid of weights, in O(rows·cols·(rows + cols)).
+    fn separable(&self, m: &[f64]) -> Vec<f64> {
+        let (rows, cols) = (self.grid.rows, self.grid.cols);
+        let mut t = vec![0.0; rows * cols];
+        for r in 0..rows {
+            let src = &m[r * cols..(r + 1) * cols];
+            if src.iter().all(|x| *x == 0.0) {
+                continue;
+            }
+            for (c, out) in t[r * cols..(r + 1) * cols].iter_mut().enumerate() {
+                *out = src
+                    .iter()
+                    .enumerate()
+                    .map(|(c2, x)| self.kc[c.abs_diff(c2)] * x)
+                    .sum();
+            }
+        }
+        let mut out = vec![0.0; rows * cols];
+        for r in 0..rows {
+            for r2 in 0..rows {
+                let k = self.kr[r.abs_diff(r2)];
+                let src = &t[r2 * cols..(r2 + 1) * cols];
+                let dst = &mut out[r * cols..(r + 1) * cols];
+                dst.iter_mut().zip(src).for_each(|(d, s)| *d += k * s);
+            }
+        }
+        out
     }
 
     /// Folds one image's sub-block values into the GP.
     pub fn observe(&mut self, here: Cell, values: &[f64; BLOCKS]) {
+        let mut new = Vec::with_capacity(BLOCKS);
         for (b, &v) in values.iter().enumerate() {
             let (dr, dc) = ((b / SPLIT) as isize - 1, (b % SPLIT) as isize - 1);
             let Some(c) = self.grid.offset(here, dr, dc) else {
@@ -205,9 +289,10 @@ impl GpUcbPlanner {
                     self.sum[i] += v;
                     self.count[i] += 1;
                 }
-                None => self.add_point(c, v),
+                None => new.push((c, v)),
             }
         }
+        self.add_points(&new);
     }
 
     /// The training values: each seen cell's mean.
