@@ -74,13 +74,15 @@ fn run(
     times
 }
 
-fn stats(mut t: Vec<f64>) -> (f64, f64) {
+/// Median, 99th percentile and maximum, in milliseconds.
+fn stats(mut t: Vec<f64>) -> (f64, f64, f64) {
     t.sort_by(f64::total_cmp);
-    (t[t.len() / 2] * 1e3, t[t.len() - 1] * 1e3)
+    let at = |q: f64| t[((t.len() - 1) as f64 * q) as usize] * 1e3;
+    (at(0.5), at(0.99), at(1.0))
 }
 
 fn main() {
-    println!("side,planner,median_ms,max_ms,median_vs_greedy");
+    println!("side,planner,median_ms,p99_ms,max_ms,median_vs_greedy");
     for side in [30, 60] {
         let grid = Grid {
             rows: side,
@@ -98,14 +100,17 @@ fn main() {
                 rng,
             )
         }));
-        println!("{side},greedy,{:.4},{:.4},1", greedy.0, greedy.1);
+        println!(
+            "{side},greedy,{:.4},{:.4},{:.4},1",
+            greedy.0, greedy.1, greedy.2
+        );
         let kinds: [Box<dyn PlannerKind>; 2] =
             [Box::new(Lookahead::default()), Box::new(GpUcb::default())];
         for kind in &kinds {
             let mut p = kind.build(&grid, StuckRule::RandomStep);
-            let (med, max) = stats(run(&grid, &map, |i, rng| p.next(i, rng)));
+            let (med, p99, max) = stats(run(&grid, &map, |i, rng| p.next(i, rng)));
             println!(
-                "{side},{},{med:.4},{max:.4},{:.0}",
+                "{side},{},{med:.4},{p99:.4},{max:.4},{:.0}",
                 kind.name(),
                 med / greedy.0
             );
