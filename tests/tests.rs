@@ -10,6 +10,7 @@ mod gpu;
 mod label;
 mod online;
 mod pipeline;
+mod planners;
 mod rewards;
 mod scoring;
 mod sites;

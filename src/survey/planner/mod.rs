@@ -3,8 +3,10 @@
 //! A planner kind is one file implementing [`PlannerKind`] and [`Planner`], and one entry in
 //! [`planner_kind`].
 
+pub mod gp_ucb;
 pub mod greedy;
 pub mod lawnmower;
+pub mod lookahead;
 
 use crate::site::{Cell, Grid};
 use crate::survey::policy::StuckRule; // stays where it is today
@@ -68,9 +70,11 @@ pub fn planner_kind(name: &str) -> Option<std::sync::Arc<dyn PlannerKind>> {
     match name {
         "greedy" => Some(Arc::new(greedy::Greedy)),
         "lawnmower" => Some(Arc::new(lawnmower::LawnmowerKind)),
+        "lookahead" => Some(Arc::new(lookahead::Lookahead::default())),
+        "gp-ucb" => Some(Arc::new(gp_ucb::GpUcb::default())),
         _ => None,
     }
 }
 
 /// Every name [`planner_kind`] knows, for error messages.
-pub const PLANNER_NAMES: [&str; 2] = ["greedy", "lawnmower"];
+pub const PLANNER_NAMES: [&str; 4] = ["greedy", "lawnmower", "lookahead", "gp-ucb"];
