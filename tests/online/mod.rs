@@ -88,6 +88,14 @@ fn one_survey_through_the_direct_scorer_replays_each_lockstep_trial() {
     cfg.trials = 3;
     cfg.survey.context.k = 10;
     cfg.survey.context.capacity = 30;
+    // The non-myopic planners replay the same way.
+    let extra = [
+        "lookahead:target+ec:running",
+        "gp-ucb:target",
+        "gp-ucb:target+ec:fixed",
+    ];
+    let more = reefscout::survey::policy::parse_policies(&extra.map(String::from)).unwrap();
+    cfg.policies.extend(more.into_iter().skip(1));
     let hard = hard_substrate_blocks(site, &cfg).unwrap();
     let engine = CpuEngine::default();
     for species in 0..site.species.len() {
