@@ -67,4 +67,44 @@ impl Error {
     }
 }
 
+/// An error and its causes as one line, `outer: cause: …`, where a cause whose text its
+/// outer message already ends with (an I/O error that prints its OS error, then carries it
+/// as its source) is said once, and line breaks inside messages become spaces.
+pub fn one_line(err: &(dyn std::error::Error + 'static)) -> String {
+    let mut line = String::new();
+    let mut next = Some(err);
+    while let Some(e) = next {
+        let text = e.to_string().replace(['\r', '\n'], " ");
+        if !line.ends_with(&text) {
+            if !line.is_empty() {
+                line.push_str(": ");
+            }
+            line.push_str(&text);
+        }
+        next = e.source();
+    }
+    line
+}
+
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn io_error_said_once() {
+        let e = Error::io(
+            "read",
+            "/x/site.toml",
+            std::io::Error::from(std::io::ErrorKind::NotFound),
+        );
+        let wrapped = anyhow::Error::from(e).context("loading the site");
+        let line = one_line(wrapped.as_ref());
+        assert_eq!(line.matches("entity not found").count(), 1, "{line}");
+        assert!(
+            line.starts_with("loading the site: read /x/site.toml: "),
+            "{line}"
+        );
+    }
+}

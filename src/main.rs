@@ -10,8 +10,8 @@ fn main() -> ExitCode {
     match reefscout::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            let chain: Vec<String> = err.chain().map(|e| e.to_string()).collect();
-            eprintln!("error: {}", chain.join(": "));
+            let err: &(dyn std::error::Error + 'static) = err.as_ref();
+            eprintln!("error: {}", reefscout::error::one_line(err));
             ExitCode::FAILURE
         }
     }

@@ -5,6 +5,7 @@ mod common;
 mod embed;
 mod gpu;
 mod pipeline;
+mod reliability;
 mod rewards;
 mod scoring;
 mod sites;

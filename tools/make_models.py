@@ -64,7 +64,7 @@ def _constant_tokens(g, x, rows):
 
 
 def token_model(name, cls=False, registers=0, output="last_hidden_state", flatten=False,
-                extra_input=None):
+                extra_input=None, post=None):
     g = GraphBuilder(name)
     x = "pixel_values"
     parts = []
@@ -72,7 +72,12 @@ def token_model(name, cls=False, registers=0, output="last_hidden_state", flatte
         parts.append(_constant_tokens(g, x, [CLS_VALUE]))
     if registers:
         parts.append(_constant_tokens(g, x, [register_value(i) for i in range(registers)]))
-    parts.append(_patch_stats(g, x))
+    stats = _patch_stats(g, x)
+    if post == "log":  # NaN where a patch's channel mean is negative (a dark patch)
+        stats = g.op("Log", stats)
+    elif post == "zero":  # every patch token is the zero vector
+        stats = g.op("Mul", stats, g.const(np.zeros((1, 1, 1), np.float32)))
+    parts.append(stats)
     tokens = g.op("Concat", *parts, axis=1) if len(parts) > 1 else parts[0]
     if flatten:
         g.op("Reshape", tokens, g.ints([0, -1]), name=output)
@@ -95,6 +100,9 @@ TEST_MODELS = {
     "single_output.onnx": dict(cls=True, registers=4, output="features"),
     "bad_rank.onnx": dict(flatten=True),
     "two_inputs.onnx": dict(cls=True, extra_input="pixel_mask"),
+    # Degenerate outputs, for the reliability tests: NaN for dark patches, all-zero tokens.
+    "tokens_log.onnx": dict(post="log"),
+    "tokens_zero.onnx": dict(post="zero"),
 }
 
 
@@ -107,6 +115,11 @@ def expected_tokens(x, spec):
     mean = blocks.mean(axis=(3, 5))
     mean_sq = (blocks**2).mean(axis=(3, 5))
     patches = np.concatenate([mean, mean_sq], 1).reshape(b, TOKEN_DIM, -1).transpose(0, 2, 1)
+    if spec.get("post") == "log":
+        with np.errstate(invalid="ignore", divide="ignore"):
+            patches = np.log(patches)
+    elif spec.get("post") == "zero":
+        patches = patches * 0.0
     lead = []
     if spec.get("cls"):
         lead.append(CLS_VALUE)
@@ -138,7 +151,8 @@ def check_test_model(path, spec):
     got = sess.run(None, feeds)[0]
     want = expected_tokens(x, spec)
     assert got.shape == want.shape, f"{path}: shape {got.shape} != {want.shape}"
-    err = float(np.abs(got - want).max())
+    assert (np.isnan(got) == np.isnan(want)).all(), f"{path}: NaN in other places"
+    err = float(np.nan_to_num(np.abs(got - want)).max())
     assert err < 1e-5, f"{path}: max error {err}"
     return f"{os.path.basename(path)}: output {outs[0].name} {list(got.shape)} max |err| {err:.1e}"
 

@@ -179,7 +179,7 @@ pub enum Baseline {
 pub struct BenchArgs {
     /// Backends to time, comma-separated (`cpu`, `gpu`; `gpu` uses any adapter, lavapipe
     /// included, and is skipped with a notice where none exists). Default: both.
-    #[arg(long, value_delimiter = ',', default_values = ["cpu", "gpu"])]
+    #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
     pub backends: Vec<BackendChoice>,
     /// Only the shapes with these names (default: every shape of the table).
     #[arg(long, value_delimiter = ',')]

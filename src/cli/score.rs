@@ -23,10 +23,10 @@ pub struct ScoreArgs {
     #[arg(long)]
     pub exemplars: PathBuf,
     /// Class tensor names, in class order (class k in the output is the k-th, 1-based).
-    #[arg(long, value_delimiter = ',', default_values = ["target", "context"])]
+    #[arg(long, value_delimiter = ',', default_value = "target,context")]
     pub classes: Vec<String>,
     /// Threshold σ per class, in class order (cosine, in [0, 1]).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
+    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
     pub sigma: Vec<f32>,
     /// Sub-blocks per side of the patch grid for `block_counts` (default 3).
     #[arg(long, default_value_t = 3)]

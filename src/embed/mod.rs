@@ -9,6 +9,7 @@
 //! - [`preprocess`]: decoding and the exact resize/crop/normalise, and click → patch mapping;
 //! - [`onnx`]: finding ONNX Runtime, checking the model, slicing the patch tokens.
 
+pub mod integrity;
 pub mod onnx;
 pub mod preprocess;
 
@@ -22,6 +23,9 @@ use std::time::{Duration, Instant};
 
 /// File extensions listed from a directory (compared case-insensitively).
 pub const IMAGE_EXTENSIONS: [&str; 5] = ["jpg", "jpeg", "png", "tif", "tiff"];
+
+/// The largest `--images` list file read (64 MiB).
+pub const MAX_LIST_BYTES: u64 = 64 << 20;
 
 /// One input image: the name recorded in the store and the file it is read from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -66,9 +70,12 @@ fn list_dir(dir: &Path) -> Result<Vec<ImageEntry>> {
             .extension()
             .and_then(|e| e.to_str())
             .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()));
-        if !is_image || !path.is_file() {
+        if !is_image {
             continue;
         }
+        // An image name that is not a regular file (a FIFO would block the reader, a
+        // device never ends) is refused rather than skipped or read.
+        preprocess::check_regular_file(&path, "image", preprocess::MAX_FILE_BYTES)?;
         let name = entry.file_name().into_string().map_err(|n| {
             Error::format(
                 dir.join(&n),
@@ -82,6 +89,7 @@ fn list_dir(dir: &Path) -> Result<Vec<ImageEntry>> {
 }
 
 fn list_file(list: &Path) -> Result<Vec<ImageEntry>> {
+    preprocess::check_regular_file(list, "image list", MAX_LIST_BYTES)?;
     let text = std::fs::read_to_string(list).map_err(|e| Error::io("read image list", list, e))?;
     let base = list.parent().unwrap_or(Path::new(""));
     let mut seen = std::collections::HashMap::new();
@@ -218,9 +226,20 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
     };
 
     let entries = list_images(&cfg.images)?;
-    entries
+    integrity::check_output(
+        "--out",
+        &cfg.out,
+        [cfg.model.as_path(), cfg.images.as_path()]
+            .into_iter()
+            .chain(entries.iter().map(|e| e.path.as_path())),
+    )?;
+    let inputs: Vec<String> = entries
         .par_iter()
-        .try_for_each(|e| preprocess::check_header(&e.path).map(|_| ()))?;
+        .map(|e| {
+            preprocess::check_header(&e.path)?;
+            integrity::fingerprint(&e.path)
+        })
+        .collect::<Result<_>>()?;
 
     let size = cfg.size as usize;
     let patch = preprocess::PATCH_SIZE as usize;
@@ -251,7 +270,9 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         images: entries.iter().map(|e| e.name.clone()).collect(),
         dtype: cfg.dtype,
     };
-    let mut store = match PartialStore::find(&cfg.out, &job)? {
+    // Held until the store is finished: a second run on the same store is refused.
+    let _lock = crate::store::lock::OutputLock::acquire(&cfg.out, &mut |n| say(n, &mut notices))?;
+    let mut store = match PartialStore::find_with_inputs(&cfg.out, &job, &inputs)? {
         Resume::Continue(p) => Some(*p),
         Resume::Fresh { notice: Some(n) } => {
             say(n, &mut notices);
@@ -276,6 +297,7 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
     let began = Instant::now();
     let mut model_time = Duration::ZERO;
     let (mut steady_images, mut steady_model_time) = (0, Duration::ZERO);
+    let mut zeros = integrity::TokenStats::default();
     let per_image = 3 * size * size;
 
     std::thread::scope(|scope| -> Result<()> {
@@ -305,6 +327,18 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
             let t0 = Instant::now();
             let tokens = model.run(&b.pixels, b.count)?;
             let took = t0.elapsed();
+            let names: Vec<&str> = entries[b.first..b.first + b.count]
+                .iter()
+                .map(|e| e.name.as_str())
+                .collect();
+            let patches = tokens.layout.patches;
+            zeros.add(integrity::check_tokens(
+                &cfg.model,
+                &names,
+                &tokens.values,
+                patches,
+                tokens.dim,
+            )?);
             if model_time > Duration::ZERO {
                 steady_images += b.count;
                 steady_model_time += took;
@@ -337,7 +371,11 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
                         registers: tokens.layout.registers,
                         job: job.clone(),
                     };
-                    store.insert(PartialStore::create(&cfg.out, meta)?)
+                    store.insert(PartialStore::create_with_inputs(
+                        &cfg.out,
+                        meta,
+                        inputs.clone(),
+                    )?)
                 }
             };
             debug_assert_eq!(p.completed(), b.first);
@@ -347,6 +385,9 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         Ok(())
     })?;
     bar.finish_and_clear();
+    if let Some(w) = zeros.warning(&cfg.model) {
+        say(w, &mut notices);
+    }
 
     let store = store.ok_or_else(|| {
         Error::input(

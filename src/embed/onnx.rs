@@ -402,37 +402,70 @@ impl Model {
             )
         })?;
         let shape: Vec<i64> = shape.to_vec();
-        let bad = |why: String| {
+        slice_patch_tokens(
+            &shape,
+            data,
+            batch,
+            images,
+            self.patches,
+            self.size,
+            self.patch,
+        )
+        .map_err(|why| {
             Error::format(
                 &path,
                 format!("output `{output_name}` has shape {shape:?} for input {in_shape:?}: {why}"),
             )
-        };
-        let [b, t, d] = shape[..] else {
-            return Err(bad(format!("rank {}; need [B, T, d] tokens", shape.len())));
-        };
-        let (b, t, d) = (b as usize, t as usize, d as usize);
-        if b != batch {
-            return Err(bad(format!("need B = {batch}")));
-        }
-        if d == 0 {
-            return Err(bad("d = 0".into()));
-        }
-        let layout = TokenLayout::from_tokens(t, self.patches)
-            .ok_or_else(|| bad(layout_rule(self.patches, self.size, self.patch)))?;
-        let per_image = t * d;
-        let mut values = Vec::with_capacity(images * self.patches * d);
-        for image in 0..images {
-            let start = image * per_image + layout.skip() * d;
-            values.extend_from_slice(&data[start..start + self.patches * d]);
-        }
-        Ok(PatchTokens {
-            layout,
-            dim: d,
-            images,
-            values,
         })
     }
+}
+
+/// Slices the patch tokens of the first `images` images out of a model output: `shape` must
+/// be `[batch, T, d]` with `d ≥ 1` and a token count T that [`TokenLayout::from_tokens`]
+/// accepts for `patches`, and `data` must hold exactly `batch · T · d` values. The error
+/// says why not (the caller names the model and the shapes). Pure, so the fuzz targets
+/// call it; it never panics on any input.
+pub fn slice_patch_tokens(
+    shape: &[i64],
+    data: &[f32],
+    batch: usize,
+    images: usize,
+    patches: usize,
+    size: usize,
+    patch: usize,
+) -> std::result::Result<PatchTokens, String> {
+    let [b, t, d] = shape[..] else {
+        return Err(format!("rank {}; need [B, T, d] tokens", shape.len()));
+    };
+    let axis = |v: i64| usize::try_from(v).map_err(|_| format!("axis of size {v}"));
+    let (b, t, d) = (axis(b)?, axis(t)?, axis(d)?);
+    if b != batch {
+        return Err(format!("need B = {batch}"));
+    }
+    if d == 0 {
+        return Err("d = 0".into());
+    }
+    if images > batch {
+        return Err(format!("{images} images asked of a batch of {batch}"));
+    }
+    let layout =
+        TokenLayout::from_tokens(t, patches).ok_or_else(|| layout_rule(patches, size, patch))?;
+    let per_image = t.checked_mul(d);
+    if per_image.and_then(|p| p.checked_mul(b)) != Some(data.len()) {
+        return Err(format!("it holds {} values, not B · T · d", data.len()));
+    }
+    let per_image = t * d;
+    let mut values = Vec::with_capacity(images * patches * d);
+    for image in 0..images {
+        let start = image * per_image + layout.skip() * d;
+        values.extend_from_slice(&data[start..start + patches * d]);
+    }
+    Ok(PatchTokens {
+        layout,
+        dim: d,
+        images,
+        values,
+    })
 }
 
 fn layout_rule(patches: usize, size: usize, patch: usize) -> String {

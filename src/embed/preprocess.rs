@@ -32,6 +32,93 @@ pub const PATCH_SIZE: u32 = 14;
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// ImageNet channel standard deviations (RGB).
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// The longest image side a decoder is allowed to allocate for, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 32_768;
+/// The most bytes one decoded image may take (its header's width × height × channels ×
+/// bytes per sample): 512 MiB, e.g. a 16-bit RGBA image of 8 000 × 8 000 px. A batch decodes
+/// a few images at once, so this bounds the decoders' memory before they allocate.
+pub const MAX_DECODED_BYTES: u64 = 512 << 20;
+/// The largest image file read, 1 GiB: a compressed file is smaller than its pixels, so a
+/// bigger one is refused before it is read.
+pub const MAX_FILE_BYTES: u64 = 1 << 30;
+
+/// The decoder limits every image is read with ([`MAX_IMAGE_SIDE`], [`MAX_DECODED_BYTES`]).
+pub fn decoder_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    limits
+}
+
+/// The limits while a header is read: the metadata is bounded, the image size is not yet,
+/// so that the size a header claims can be reported before [`decoder_limits`] apply.
+fn header_limits() -> image::Limits {
+    let mut limits = image::Limits::no_limits();
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    limits
+}
+
+/// Refuses a path that is not a regular file (a directory, FIFO, device or socket; a
+/// symlink is followed) or a file over `max_bytes`, before it is opened: opening a FIFO
+/// blocks, and a device never ends. `what` names the kind of file in the message.
+pub fn check_regular_file(path: &Path, what: &str, max_bytes: u64) -> Result<u64> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io("read", path, e))?;
+    if !meta.is_file() {
+        return Err(Error::format(
+            path,
+            format!("{what} is not a regular file (it is {})", file_kind(&meta)),
+        ));
+    }
+    if meta.len() > max_bytes {
+        return Err(Error::format(
+            path,
+            format!(
+                "{what} is {} bytes, over the {} byte limit",
+                meta.len(),
+                max_bytes
+            ),
+        ));
+    }
+    Ok(meta.len())
+}
+
+/// "a directory", "a FIFO", … for messages.
+pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    let t = meta.file_type();
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_symlink() {
+        "a symbolic link"
+    } else if t.is_file() {
+        "a regular file"
+    } else {
+        "not a file"
+    }
+}
+
+/// Refuses a header whose claimed size would need more than [`MAX_DECODED_BYTES`] once
+/// decoded, or a side over [`MAX_IMAGE_SIDE`], naming the file and the size claimed.
+fn check_claimed_size(path: &Path, w: u32, h: u32, bytes: u64) -> Result<()> {
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || bytes > MAX_DECODED_BYTES {
+        return Err(Error::format(
+            path,
+            format!(
+                "header claims {w}×{h} px ({bytes} bytes decoded); the limit is {MAX_IMAGE_SIDE} px a side and {MAX_DECODED_BYTES} bytes"
+            ),
+        ));
+    }
+    Ok(())
+}
 
 /// The size of the resized image, before cropping, for an `orig_w`×`orig_h` image whose
 /// shorter side becomes `size`: the longer side is `floor(long · size / short)`, computed in
@@ -107,8 +194,9 @@ pub fn pixel_to_patch(
 /// whose last two bytes are its end-of-image marker is not read further (the decode checks
 /// it fully); any other JPEG is walked whole.
 pub fn check_header(path: &Path) -> Result<(u32, u32)> {
+    check_regular_file(path, "image", MAX_FILE_BYTES)?;
     let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
-    let reader = ImageReader::new(BufReader::new(file))
+    let mut reader = ImageReader::new(BufReader::new(file))
         .with_guessed_format()
         .map_err(|e| Error::io("read image", path, e))?;
     if reader.format() == Some(ImageFormat::Jpeg)
@@ -117,9 +205,12 @@ pub fn check_header(path: &Path) -> Result<(u32, u32)> {
     {
         return Err(truncated_jpeg(path));
     }
-    let (w, h) = reader
-        .into_dimensions()
+    reader.limits(header_limits());
+    let decoder = reader
+        .into_decoder()
         .map_err(|e| Error::format(path, format!("cannot decode image: {e}")))?;
+    let (w, h) = decoder.dimensions();
+    check_claimed_size(path, w, h, decoder.total_bytes())?;
     check_min_side(path, w, h)?;
     Ok((w, h))
 }
@@ -144,19 +235,34 @@ fn truncated_jpeg(path: &Path) -> Error {
     )
 }
 
+/// Reads a whole image file, refusing a non-regular file or one over [`MAX_FILE_BYTES`].
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io("read image", path, e))
+    check_regular_file(path, "image", MAX_FILE_BYTES)?;
+    let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
+    let mut bytes = Vec::new();
+    // The file may grow after the check; never read past the limit.
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io("read image", path, e))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(Error::format(
+            path,
+            format!("image grew past the {MAX_FILE_BYTES} byte limit while being read"),
+        ));
+    }
+    Ok(bytes)
 }
 
 /// A reader over the file's bytes with the format guessed from its content. A JPEG must
 /// reach its end-of-image marker: the decoder would otherwise fill a cut-off file with grey.
 fn reader<'a>(path: &Path, bytes: &'a [u8]) -> Result<ImageReader<Cursor<&'a [u8]>>> {
-    let reader = ImageReader::new(Cursor::new(bytes))
+    let mut reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io("read image", path, e))?;
     if reader.format() == Some(ImageFormat::Jpeg) && !jpeg_is_complete(bytes) {
         return Err(truncated_jpeg(path));
     }
+    reader.limits(header_limits());
     Ok(reader)
 }
 
@@ -226,10 +332,21 @@ fn check_min_side(path: &Path, w: u32, h: u32) -> Result<()> {
 /// Decodes an image and applies its EXIF orientation, refusing a JPEG cut short and an
 /// image whose shorter side is under [`PATCH_SIZE`]. Errors name the file.
 pub fn load_image(path: &Path) -> Result<DynamicImage> {
+    let bytes = read_bytes(path)?;
+    decode_bytes(path, &bytes)
+}
+
+/// [`load_image`] on bytes already read; `path` only names them in errors. Pure, so the
+/// fuzz targets can call it.
+pub fn decode_bytes(path: &Path, bytes: &[u8]) -> Result<DynamicImage> {
     let decode_err =
         |e: image::ImageError| Error::format(path, format!("cannot decode image: {e}"));
-    let bytes = read_bytes(path)?;
-    let mut decoder = reader(path, &bytes)?.into_decoder().map_err(decode_err)?;
+    let reader = reader(path, bytes)?;
+    // The size the header claims is checked before the decoder allocates.
+    let mut decoder = reader.into_decoder().map_err(decode_err)?;
+    let (w, h) = decoder.dimensions();
+    check_claimed_size(path, w, h, decoder.total_bytes())?;
+    decoder.set_limits(decoder_limits()).map_err(decode_err)?;
     let orientation = decoder.orientation().map_err(decode_err)?;
     let mut img = DynamicImage::from_decoder(decoder).map_err(decode_err)?;
     img.apply_orientation(orientation);

@@ -1,8 +1,8 @@
 //! `curves.csv`: every reward curve in long format, one row per (curve, time point), so
 //! spreadsheets, pandas or R can reload the results and redraw or compare them without
-//! running the simulator again.
-
-use std::fmt::Write;
+//! running the simulator again. Fields are written by the `csv` crate, quoted per RFC 4180
+//! where they need it, so a site or species name with a comma, quote or line break reads
+//! back as it was.
 
 use crate::sim::curves::{RewardCurve, TIME_POINTS};
 
@@ -10,28 +10,23 @@ use crate::sim::curves::{RewardCurve, TIME_POINTS};
 pub const HEADER: &str = "site,species,policy,context,time_pct,mean_pct,std_pct,trials";
 
 /// Renders `curves` as CSV: [`HEADER`], then 101 rows per curve (time_pct 0..=100), with
-/// mean and standard deviation to 4 decimals. Lines end with `\n`; nothing is quoted.
+/// mean and standard deviation to 4 decimals. Lines end with `\n`; a text field is quoted
+/// (RFC 4180: in double quotes, inner quotes doubled) only where it holds a comma, a quote
+/// or a line break.
 ///
 /// # Panics
-/// If a text field holds a comma, quote, or line break (which would need quoting), or a curve
-/// does not hold exactly [`TIME_POINTS`] means and standard deviations. Curves built by the
-/// simulator satisfy both.
+/// If a curve does not hold exactly [`TIME_POINTS`] means and standard deviations. Curves
+/// built by the simulator always do.
 pub fn curves_csv(curves: &[RewardCurve]) -> String {
-    let mut out = String::with_capacity(64 + curves.len() * TIME_POINTS * 48);
-    out.push_str(HEADER);
-    out.push('\n');
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::with_capacity(64 + curves.len() * TIME_POINTS * 48));
+    // Writing into a Vec cannot fail.
+    let record = |w: &mut csv::Writer<Vec<u8>>, fields: &[&str]| {
+        w.write_record(fields).expect("writing CSV into memory");
+    };
+    record(&mut w, &HEADER.split(',').collect::<Vec<_>>());
     for c in curves {
-        for (name, value) in [
-            ("site", &c.site),
-            ("species", &c.species),
-            ("policy", &c.policy),
-            ("context", &c.context),
-        ] {
-            assert!(
-                !value.contains([',', '"', '\n', '\r']),
-                "curves_csv: {name} {value:?} holds a character that would need CSV quoting"
-            );
-        }
         assert!(
             c.mean_pct.len() == TIME_POINTS && c.std_pct.len() == TIME_POINTS,
             "curves_csv: curve {}/{}/{}/{} has {} means and {} stds, expected {TIME_POINTS}",
@@ -42,16 +37,19 @@ pub fn curves_csv(curves: &[RewardCurve]) -> String {
             c.mean_pct.len(),
             c.std_pct.len()
         );
+        let trials = c.trials.to_string();
         for (t, (mean, std)) in c.mean_pct.iter().zip(&c.std_pct).enumerate() {
-            // Writing into a String cannot fail.
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{t},{mean:.4},{std:.4},{}",
-                c.site, c.species, c.policy, c.context, c.trials
+            let (t, mean, std) = (t.to_string(), format!("{mean:.4}"), format!("{std:.4}"));
+            record(
+                &mut w,
+                &[
+                    &c.site, &c.species, &c.policy, &c.context, &t, &mean, &std, &trials,
+                ],
             );
         }
     }
-    out
+    let bytes = w.into_inner().expect("flushing CSV into memory");
+    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
 }
 
 #[cfg(test)]
@@ -103,10 +101,21 @@ mod tests {
     }
 
     #[test]
-    #[should_panic(expected = "CSV quoting")]
-    fn comma_in_field_is_refused() {
+    fn names_with_commas_quotes_and_newlines_round_trip() {
         let mut c = curve("target", "none", 1.0);
-        c.site = "palau, north".into();
-        curves_csv(&[c]);
+        c.site = "palau, \"north\"\nreef".into();
+        c.species = "a,b\r\n".into();
+        let text = curves_csv(&[c.clone()]);
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        assert_eq!(
+            r.headers().unwrap().iter().collect::<Vec<_>>().join(","),
+            HEADER
+        );
+        let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
+        assert_eq!(rows.len(), TIME_POINTS);
+        assert_eq!(&rows[3][0], c.site);
+        assert_eq!(&rows[3][1], c.species);
+        assert_eq!(&rows[3][4], "3");
+        assert!(text.contains("\"palau, \"\"north\"\"\nreef\""), "{text}");
     }
 }

@@ -186,9 +186,174 @@ fn toml_error(path: &Path, text: &str, e: &toml::de::Error) -> Error {
     }
 }
 
+/// The largest `site.toml` or `cameras.csv` read (64 MiB); a bigger one is refused unread.
+pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+/// The largest label raster or thumbnail file read (1 GiB).
+pub const MAX_RASTER_FILE_BYTES: u64 = 1 << 30;
+
+/// Reads a text file of the site, refusing a non-regular file or one over
+/// [`MAX_TEXT_BYTES`] before reading it.
 fn read_text(path: &Path) -> Result<String> {
+    crate::embed::preprocess::check_regular_file(path, "file", MAX_TEXT_BYTES)?;
     std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))
 }
+
+/// The manifest's contents, parsed and checked on their own (no other file is read).
+#[derive(Debug)]
+pub struct Manifest {
+    toml: SiteToml,
+    pub grid: Grid,
+    /// The grid's south-west corner in the site frame.
+    pub origin: (f64, f64),
+    /// (label value, name), ordered by label value.
+    pub species: Vec<(u8, String)>,
+    pub habitat_labels: Vec<(String, u8)>,
+    pub hard_labels: Option<Vec<u8>>,
+}
+
+/// Parses and checks `site.toml`'s text; `mp` names the file in errors. Pure, so the fuzz
+/// targets call it.
+pub fn parse_manifest(mp: &Path, text: &str) -> Result<Manifest> {
+    let toml: SiteToml = toml::from_str(text).map_err(|e| toml_error(mp, text, &e))?;
+    let bad = |field: &str, v: &dyn std::fmt::Display, why: &str| {
+        Error::format(mp, format!("field {field} = {v}: {why}"))
+    };
+
+    let g = &toml.grid;
+    for (i, v) in g.origin.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(bad(
+                &format!("grid.origin[{i}]"),
+                v,
+                "must be a finite number",
+            ));
+        }
+    }
+    if !(g.cell_size.is_finite() && g.cell_size > 0.0) {
+        return Err(bad(
+            "grid.cell_size",
+            &g.cell_size,
+            "must be a finite number > 0",
+        ));
+    }
+    let count = |field: &str, v: i64| -> Result<usize> {
+        usize::try_from(v)
+            .ok()
+            .filter(|&n| (1..=MAX_GRID_SIDE).contains(&n))
+            .ok_or_else(|| {
+                bad(
+                    field,
+                    &v,
+                    &format!("must be a whole number ≥ 1 and ≤ {MAX_GRID_SIDE}"),
+                )
+            })
+    };
+    let grid = Grid {
+        rows: count("grid.rows", g.rows)?,
+        cols: count("grid.cols", g.cols)?,
+        cell_m: g.cell_size,
+    };
+    let origin = (g.origin[0], g.origin[1]);
+    let extent = |n: usize| origin.0.abs().max(origin.1.abs()) + n as f64 * grid.cell_m;
+    if !extent(grid.rows.max(grid.cols)).is_finite() {
+        return Err(bad(
+            "grid.cell_size",
+            &g.cell_size,
+            "makes the grid's extent overflow",
+        ));
+    }
+
+    if let Some(n) = toml.name.as_ref().filter(|n| !n.trim().is_empty()) {
+        check_name(mp, "name", n)?;
+    }
+    // Species ordered by label value; every label value names one class.
+    let gt = &toml.ground_truth;
+    for name in gt.species.keys() {
+        check_name(mp, &format!("ground_truth.species.{name:?}"), name)?;
+    }
+    for name in gt.habitats.keys() {
+        check_name(mp, &format!("ground_truth.habitats.{name:?}"), name)?;
+    }
+    if gt.species.is_empty() {
+        return Err(Error::format(
+            mp,
+            "field ground_truth.species: names no species (add `name = label value`)",
+        ));
+    }
+    let mut species: Vec<(u8, String)> = Vec::new();
+    let mut named: HashMap<u8, String> = HashMap::new();
+    // Each label value names one species or habitat.
+    let mut claim = |field: String, v: i64| -> Result<u8> {
+        let value = label_value(mp, &field, v)?;
+        if let Some(other) = named.insert(value, field.clone()) {
+            return Err(bad(
+                &field,
+                &v,
+                &format!("label value already used by {other}"),
+            ));
+        }
+        Ok(value)
+    };
+    for (name, &v) in &gt.species {
+        species.push((
+            claim(format!("ground_truth.species.{name}"), v)?,
+            name.clone(),
+        ));
+    }
+    species.sort();
+    let mut habitat_labels: Vec<(String, u8)> = Vec::new();
+    for (name, &v) in &gt.habitats {
+        let value = claim(format!("ground_truth.habitats.{name}"), v)?;
+        habitat_labels.push((name.clone(), value));
+    }
+    habitat_labels.sort_by_key(|&(_, v)| v);
+    let hard_labels = match &gt.substrate {
+        None => None,
+        Some(s) => Some(
+            s.hard
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| label_value(mp, &format!("ground_truth.substrate.hard[{i}]"), v))
+                .collect::<Result<Vec<u8>>>()?,
+        ),
+    };
+    Ok(Manifest {
+        toml,
+        grid,
+        origin,
+        species,
+        habitat_labels,
+        hard_labels,
+    })
+}
+
+/// Site and species names become parts of output file names (`reward_<site>_<species>.png`),
+/// so a name that could leave the output folder or break a line is refused: one holding `/`,
+/// `\\`, a control character (a line break, NUL…), or that is empty, `.` or `..`. Commas and
+/// quotes are fine (the CSV quotes them).
+pub fn check_name(mp: &Path, field: &str, name: &str) -> Result<()> {
+    let why = if name.trim().is_empty() {
+        Some("is empty")
+    } else if name == "." || name == ".." {
+        Some("is a directory name")
+    } else if name.contains(['/', '\\']) {
+        Some("holds a path separator")
+    } else if name.chars().any(char::is_control) {
+        Some("holds a control character (a line break, tab or NUL)")
+    } else {
+        None
+    };
+    match why {
+        Some(why) => Err(Error::format(
+            mp,
+            format!("field {field} = {name:?} {why}; it names output files"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The most rows or columns a grid may have (a 4096 × 4096 grid is 16.8 M cells).
+pub const MAX_GRID_SIDE: usize = 4096;
 
 /// A label value from the manifest, named by its field.
 fn label_value(path: &Path, field: &str, v: i64) -> Result<u8> {
@@ -206,89 +371,15 @@ impl SiteDir {
     pub fn load(dir: &Path) -> Result<SiteDir> {
         let manifest_path = dir.join(SITE_TOML);
         let text = read_text(&manifest_path)?;
-        let toml: SiteToml =
-            toml::from_str(&text).map_err(|e| toml_error(&manifest_path, &text, &e))?;
-        let mp = manifest_path.as_path();
-        let bad = |field: &str, v: &dyn std::fmt::Display, why: &str| {
-            Error::format(mp, format!("field {field} = {v}: {why}"))
-        };
-
-        let g = &toml.grid;
-        for (i, v) in g.origin.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(bad(
-                    &format!("grid.origin[{i}]"),
-                    v,
-                    "must be a finite number",
-                ));
-            }
-        }
-        if !(g.cell_size.is_finite() && g.cell_size > 0.0) {
-            return Err(bad(
-                "grid.cell_size",
-                &g.cell_size,
-                "must be a finite number > 0",
-            ));
-        }
-        let count = |field: &str, v: i64| -> Result<usize> {
-            usize::try_from(v)
-                .ok()
-                .filter(|&n| n >= 1)
-                .ok_or_else(|| bad(field, &v, "must be a whole number ≥ 1"))
-        };
-        let grid = Grid {
-            rows: count("grid.rows", g.rows)?,
-            cols: count("grid.cols", g.cols)?,
-            cell_m: g.cell_size,
-        };
-        let origin = (g.origin[0], g.origin[1]);
-
-        // Species ordered by label value; every label value names one class.
+        let Manifest {
+            toml,
+            grid,
+            origin,
+            species,
+            habitat_labels,
+            hard_labels,
+        } = parse_manifest(&manifest_path, &text)?;
         let gt = &toml.ground_truth;
-        if gt.species.is_empty() {
-            return Err(Error::format(
-                mp,
-                "field ground_truth.species: names no species (add `name = label value`)",
-            ));
-        }
-        let mut species: Vec<(u8, String)> = Vec::new();
-        let mut named: HashMap<u8, String> = HashMap::new();
-        // Each label value names one species or habitat.
-        let mut claim = |field: String, v: i64| -> Result<u8> {
-            let value = label_value(mp, &field, v)?;
-            if let Some(other) = named.insert(value, field.clone()) {
-                return Err(bad(
-                    &field,
-                    &v,
-                    &format!("label value already used by {other}"),
-                ));
-            }
-            Ok(value)
-        };
-        for (name, &v) in &gt.species {
-            species.push((
-                claim(format!("ground_truth.species.{name}"), v)?,
-                name.clone(),
-            ));
-        }
-        species.sort();
-        let mut habitat_labels: Vec<(String, u8)> = Vec::new();
-        for (name, &v) in &gt.habitats {
-            let value = claim(format!("ground_truth.habitats.{name}"), v)?;
-            habitat_labels.push((name.clone(), value));
-        }
-        habitat_labels.sort_by_key(|&(_, v)| v);
-        let hard_labels = match &gt.substrate {
-            None => None,
-            Some(s) => Some(
-                s.hard
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &v)| label_value(mp, &format!("ground_truth.substrate.hard[{i}]"), v))
-                    .collect::<Result<Vec<u8>>>()?,
-            ),
-        };
-
         let cameras_path = dir.join(&toml.images.cameras);
         let cameras = read_cameras(&cameras_path, &grid, origin)?;
         let labels = read_labels(&dir.join(&gt.labels), &grid)?;
@@ -303,9 +394,13 @@ impl SiteDir {
             .collect();
         let name = match &toml.name {
             Some(n) if !n.trim().is_empty() => n.clone(),
-            _ => dir
-                .file_name()
-                .map_or_else(|| "site".into(), |n| n.to_string_lossy().into_owned()),
+            _ => {
+                let n = dir
+                    .file_name()
+                    .map_or_else(|| "site".into(), |n| n.to_string_lossy().into_owned());
+                check_name(&manifest_path, "name (absent, so the directory's name)", &n)?;
+                n
+            }
         };
         if let Some(t) = &toml.images.thumbnail {
             if !dir.join(t).is_file() {
@@ -423,7 +518,56 @@ impl SiteDir {
                 self.manifest_path.display()
             ));
         }
+        out.extend(self.undeclared_labels_warning(&counts));
+        if let Some(t) = &self.thumbnail {
+            let decoded =
+                crate::embed::preprocess::check_regular_file(t, "thumbnail", MAX_RASTER_FILE_BYTES)
+                    .and_then(|_| std::fs::read(t).map_err(|e| Error::io("read", t, e)))
+                    .and_then(|b| decode_limited(t, &b, "thumbnail"));
+            if let Err(e) = decoded {
+                out.push(format!("{e}; the figures go without it"));
+            }
+        }
         out
+    }
+
+    /// Label values that occur in the raster but that `site.toml` declares nowhere (as a
+    /// species, a habitat or a hard label; 0 is taken as unlabelled), with their pixel
+    /// counts: many of them usually mean a lossy-compressed (JPEG-like) mask.
+    fn undeclared_labels_warning(&self, counts: &[u64; 256]) -> Option<String> {
+        let mut declared = [false; 256];
+        declared[0] = true;
+        for &v in self
+            .species_labels
+            .iter()
+            .chain(self.habitat_labels.iter().map(|(_, v)| v))
+            .chain(self.hard_labels.iter().flatten())
+        {
+            declared[v as usize] = true;
+        }
+        let stray: Vec<(usize, u64)> = (0..256)
+            .filter(|&v| !declared[v] && counts[v] > 0)
+            .map(|v| (v, counts[v]))
+            .collect();
+        if stray.is_empty() {
+            return None;
+        }
+        let total: u64 = stray.iter().map(|&(_, c)| c).sum();
+        let mut listed: Vec<String> = stray
+            .iter()
+            .take(8)
+            .map(|(v, c)| format!("{v} ({c} px)"))
+            .collect();
+        if stray.len() > 8 {
+            listed.push(format!("… {} values in all", stray.len()));
+        }
+        Some(format!(
+            "{}: {total} of {} pixels carry label values that {} does not declare: {}; a lossy-compressed mask?",
+            self.labels.path.display(),
+            self.labels.pixels.len(),
+            SITE_TOML,
+            listed.join(", ")
+        ))
     }
 
     /// Checks that every camera's image file exists in the image directory.
@@ -612,7 +756,17 @@ impl SiteDir {
 
 /// Reads and validates `cameras.csv` against the grid (site frame, `origin` south-west).
 fn read_cameras(path: &Path, grid: &Grid, origin: (f64, f64)) -> Result<Vec<Camera>> {
-    let text = read_text(path)?;
+    parse_cameras(path, &read_text(path)?, grid, origin)
+}
+
+/// Parses and checks the text of `cameras.csv` against the grid (site frame, `origin`
+/// south-west); `path` names the file in errors. Pure, so the fuzz targets call it.
+pub fn parse_cameras(
+    path: &Path,
+    text: &str,
+    grid: &Grid,
+    origin: (f64, f64),
+) -> Result<Vec<Camera>> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim()));
     let header = lines.by_ref().find(|(_, l)| !l.is_empty()).ok_or_else(|| {
@@ -702,13 +856,27 @@ fn read_cameras(path: &Path, grid: &Grid, origin: (f64, f64)) -> Result<Vec<Came
 
 /// Reads an 8-bit greyscale label raster and checks its aspect against the grid.
 fn read_labels(path: &Path, grid: &Grid) -> Result<LabelRaster> {
-    let reader = image::ImageReader::open(path).map_err(|e| Error::io("read", path, e))?;
-    let reader = reader
+    crate::embed::preprocess::check_regular_file(path, "label raster", MAX_RASTER_FILE_BYTES)?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io("read", path, e))?;
+    decode_labels(path, &bytes, grid)
+}
+
+/// Decodes a raster's bytes with the image decoders' memory limits
+/// ([`crate::embed::preprocess::decoder_limits`]), refusing a header that claims more.
+fn decode_limited(path: &Path, bytes: &[u8], what: &str) -> Result<image::DynamicImage> {
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io("read", path, e))?;
-    let img = reader
+    reader.limits(crate::embed::preprocess::decoder_limits());
+    reader
         .decode()
-        .map_err(|e| Error::format(path, format!("cannot decode the label raster: {e}")))?;
+        .map_err(|e| Error::format(path, format!("cannot decode the {what}: {e}")))
+}
+
+/// Decodes and checks a label raster's bytes against the grid; `path` names them in
+/// errors. Pure, so the fuzz targets call it.
+pub fn decode_labels(path: &Path, bytes: &[u8], grid: &Grid) -> Result<LabelRaster> {
+    let img = decode_limited(path, bytes, "label raster")?;
     let colour = img.color();
     let image::DynamicImage::ImageLuma8(buf) = img else {
         return Err(Error::format(

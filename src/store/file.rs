@@ -16,6 +16,7 @@
 
 use crate::store::PatchStore;
 use crate::{Error, Result};
+use rayon::prelude::*;
 use safetensors::{Dtype, SafeTensors};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
@@ -27,7 +28,10 @@ use std::sync::Arc;
 pub const FORMAT: &str = "reefscout-embeddings/1";
 /// The tensor that holds the embeddings.
 pub const TENSOR: &str = "patches";
-const PROGRESS_FORMAT: &str = "reefscout-embeddings-progress/1";
+/// The largest number a metadata field (`size`, `patch_size`, `grid_side`, `registers`) may
+/// hold, so that products of them cannot overflow.
+pub const MAX_META_NUMBER: usize = 1 << 20;
+const PROGRESS_FORMAT: &str = "reefscout-embeddings-progress/2";
 
 /// The element type of the stored embeddings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,8 +180,15 @@ impl StoreMeta {
         }
         let number = |key: &str| -> Result<usize> {
             let v = get(key)?;
-            v.parse()
-                .map_err(|_| bad(format!("metadata `{key}` = `{v}` is not a whole number")))
+            let n: usize = v
+                .parse()
+                .map_err(|_| bad(format!("metadata `{key}` = `{v}` is not a whole number")))?;
+            if n > MAX_META_NUMBER {
+                return Err(bad(format!(
+                    "metadata `{key}` = {n} is over the limit of {MAX_META_NUMBER}"
+                )));
+            }
+            Ok(n)
         };
         let dtype_s = get("dtype")?;
         let dtype = StoreDtype::parse(dtype_s)
@@ -237,10 +248,18 @@ impl StoreMeta {
 
 /// Maps a whole file read-only.
 fn map_file(path: &Path) -> Result<memmap2::Mmap> {
+    // Opening a FIFO would block; a device cannot be mapped as a store.
+    crate::embed::preprocess::check_regular_file(path, "store", u64::MAX)?;
     let file = File::open(path).map_err(|e| Error::io("open", path, e))?;
     // SAFETY: the map is read-only; a store is only ever replaced by rename, never rewritten
     // in place, so the mapped bytes do not change under us.
     unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io("memory-map", path, e))
+}
+
+/// Parses the header of a store's bytes (`path` only names them in errors): its metadata,
+/// checked, and the byte offset of the data. Pure, so the fuzz targets call it.
+pub fn parse_store_header(path: &Path, bytes: &[u8]) -> Result<(StoreMeta, usize)> {
+    parse_mapped(path, bytes)
 }
 
 /// Parses the header of a mapped store: its metadata and the byte offset of the data.
@@ -319,7 +338,8 @@ impl StoreFile {
         }
         let identity = order.len() == n && order.iter().enumerate().all(|(k, &i)| k == i);
         if identity && m.job.dtype == StoreDtype::F32 {
-            return PatchStore::mapped(&what, self.map.clone(), self.data_offset, n, p, d);
+            return PatchStore::mapped(&what, self.map.clone(), self.data_offset, n, p, d)
+                .map_err(|e| self.name_non_finite(order).unwrap_or(e));
         }
         let per = p * d;
         let mut values = Vec::with_capacity(order.len() * per);
@@ -340,6 +360,36 @@ impl StoreFile {
             }
         }
         PatchStore::new(&what, values, order.len(), p, d)
+            .map_err(|e| self.name_non_finite(order).unwrap_or(e))
+    }
+
+    /// The error for the first NaN or Inf among the rows `order`, naming the image by the
+    /// name the store records for it and its row, or `None` where every value is finite.
+    /// Only called once a check has failed, so the common path scans the values once.
+    fn name_non_finite(&self, order: &[usize]) -> Option<Error> {
+        let m = &self.meta;
+        let d = m.dim.max(1);
+        order.iter().find_map(|&i| {
+            let start = self.data_offset + i * m.image_bytes();
+            let bytes = &self.map[start..start + m.image_bytes()];
+            let pos = match m.job.dtype {
+                StoreDtype::F32 => bytes
+                    .chunks_exact(4)
+                    .position(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite()),
+                StoreDtype::F16 => bytes
+                    .chunks_exact(2)
+                    .position(|b| !half::f16::from_le_bytes([b[0], b[1]]).is_finite()),
+            }?;
+            Some(Error::format(
+                &self.path,
+                format!(
+                    "image {} (row {i}) holds a NaN or Inf at patch {}, dim {}; NaN and Inf are refused",
+                    m.job.images[i],
+                    pos / d,
+                    pos % d
+                ),
+            ))
+        })
     }
 }
 
@@ -368,11 +418,18 @@ fn hex_sha256(bytes: &[u8]) -> String {
 
 /// The sidecar's contents.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Progress {
     format: String,
     header_sha256: String,
     completed: usize,
     images: usize,
+    /// A fingerprint of each input image file (size, mtime, sampled content), in row order;
+    /// a resume continues only where every one still matches.
+    inputs: Vec<String>,
+    /// The sha256 of each completed row's bytes, so a partial whose rows changed on disk
+    /// (another writer, a disk fault, a hand edit) is not continued.
+    rows_sha256: Vec<String>,
 }
 
 /// What [`PartialStore::find`] found.
@@ -394,6 +451,8 @@ pub struct PartialStore {
     header_sha256: String,
     data_offset: usize,
     completed: usize,
+    inputs: Vec<String>,
+    rows_sha256: Vec<String>,
 }
 
 impl PartialStore {
@@ -401,6 +460,13 @@ impl PartialStore {
     /// fingerprint matches the partial's header and that header records the same model
     /// file hash, size, patch size, dtype and image list; anything else starts over.
     pub fn find(out: &Path, job: &StoreJob) -> Result<Resume> {
+        Self::find_with_inputs(out, job, &[])
+    }
+
+    /// [`PartialStore::find`], also requiring the fingerprints of the input files
+    /// (`inputs`, one per image, in row order) to match those the partial was begun with,
+    /// and every completed row's bytes to match the sha256 the sidecar recorded for it.
+    pub fn find_with_inputs(out: &Path, job: &StoreJob, inputs: &[String]) -> Result<Resume> {
         let partial = partial_path(out);
         let progress = progress_path(out);
         if !partial.exists() {
@@ -437,8 +503,35 @@ impl PartialStore {
         if meta.job != *job {
             return start_over("it was made with another model, size, dtype or image list");
         }
-        if state.completed > meta.images() || state.images != meta.images() {
+        if state.completed > meta.images()
+            || state.images != meta.images()
+            || state.rows_sha256.len() != state.completed
+        {
             return start_over("its progress file counts more images than it holds");
+        }
+        if let Some(i) = (0..meta.images()).find(|&i| state.inputs.get(i) != inputs.get(i)) {
+            let name = job.images.get(i).map_or("?", String::as_str);
+            return start_over(&format!(
+                "image {name} (row {i}) changed since it was begun (size, modification time or content)"
+            ));
+        }
+        if map.len() != data_offset + meta.data_bytes() {
+            return start_over(&format!(
+                "it is {} bytes, but its header needs {}",
+                map.len(),
+                data_offset + meta.data_bytes()
+            ));
+        }
+        let row = meta.image_bytes();
+        let changed = (0..state.completed).into_par_iter().find_first(|&i| {
+            let start = data_offset + i * row;
+            hex_sha256(&map[start..start + row]) != state.rows_sha256[i]
+        });
+        if let Some(i) = changed {
+            return start_over(&format!(
+                "the bytes of row {i} ({}) no longer match its progress file",
+                job.images[i]
+            ));
         }
         drop(map);
         let file = OpenOptions::new()
@@ -455,18 +548,37 @@ impl PartialStore {
             header_sha256,
             data_offset,
             completed: state.completed,
+            inputs: state.inputs,
+            rows_sha256: state.rows_sha256,
         })))
     }
 
     /// Starts `out.partial` afresh for `meta`: header first, the file sized to its final
     /// length, then a sidecar saying 0 images are done.
     pub fn create(out: &Path, meta: StoreMeta) -> Result<Self> {
+        Self::create_with_inputs(out, meta, Vec::new())
+    }
+
+    /// [`PartialStore::create`], recording the fingerprints of the input files (one per
+    /// image, in row order) for [`PartialStore::find_with_inputs`].
+    pub fn create_with_inputs(out: &Path, meta: StoreMeta, inputs: Vec<String>) -> Result<Self> {
         let partial = partial_path(out);
         let progress = progress_path(out);
         match std::fs::remove_file(&progress) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => return Err(Error::io("remove", &progress, e)),
+        }
+        if let Ok(m) = std::fs::symlink_metadata(&partial) {
+            if !m.is_file() {
+                return Err(Error::format(
+                    &partial,
+                    format!(
+                        "is {}, not a regular file; remove it to write the store",
+                        crate::embed::preprocess::file_kind(&m)
+                    ),
+                ));
+            }
         }
         let header = meta.header_json();
         let data_offset = 8 + header.len();
@@ -495,6 +607,8 @@ impl PartialStore {
             meta,
             data_offset,
             completed: 0,
+            inputs,
+            rows_sha256: Vec::new(),
         };
         store.write_progress()?;
         Ok(store)
@@ -537,6 +651,11 @@ impl PartialStore {
             .write_all_at(&bytes, offset as u64)
             .and_then(|()| self.file.sync_data())
             .map_err(|e| Error::io("write", &self.partial, e))?;
+        self.rows_sha256.extend(
+            bytes
+                .chunks_exact(self.meta.image_bytes().max(1))
+                .map(hex_sha256),
+        );
         self.completed += k;
         self.write_progress()
     }
@@ -547,6 +666,8 @@ impl PartialStore {
             header_sha256: self.header_sha256.clone(),
             completed: self.completed,
             images: self.meta.images(),
+            inputs: self.inputs.clone(),
+            rows_sha256: self.rows_sha256.clone(),
         };
         let text = serde_json::to_string(&state).expect("json serialises");
         crate::report::write_atomic(&self.progress, text.as_bytes())

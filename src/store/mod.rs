@@ -6,6 +6,7 @@
 //! writes and that hands its embeddings over as a `PatchStore`.
 
 pub mod file;
+pub mod lock;
 
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};

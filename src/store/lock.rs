@@ -1,0 +1,147 @@
+//! A lock file that keeps two runs from writing the same output at once: `PATH.lock`, held
+//! with an exclusive advisory lock (`flock`) for as long as the writer runs, and naming the
+//! holder's pid. The kernel drops the lock when its holder dies, so a lock file left by a
+//! killed run is stale exactly when it can be locked again; it is then taken over, with a
+//! notice naming the dead pid.
+
+use crate::{Error, Result};
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+
+/// A held lock; dropping it removes the lock file and releases the lock.
+#[derive(Debug)]
+pub struct OutputLock {
+    path: PathBuf,
+    file: File,
+}
+
+/// `PATH.lock`, the lock file of the output `path`.
+pub fn lock_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(".lock");
+    PathBuf::from(s)
+}
+
+impl OutputLock {
+    /// Takes the lock of `output`. A live holder is refused in one line naming the lock
+    /// file and its pid; a stale lock file (its holder gone) is replaced, and `notice`
+    /// hears about it.
+    pub fn acquire(output: &Path, notice: &mut dyn FnMut(String)) -> Result<Self> {
+        let path = lock_path(output);
+        // A holder may remove the file between our open and our lock; then the lock we got
+        // is on a file nobody else sees, so open again until the locked file is the one at
+        // the path.
+        for _ in 0..8 {
+            let mut file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| Error::io("open lock file", &path, e))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(TryLockError::WouldBlock) => {
+                    let holder = read_pid(&mut file)
+                        .map_or_else(|| "another process".to_string(), |p| format!("pid {p}"));
+                    return Err(Error::format(
+                        &path,
+                        format!(
+                            "locked by {holder}, which is writing {} now; wait for it to finish",
+                            output.display()
+                        ),
+                    ));
+                }
+                Err(TryLockError::Error(e)) => return Err(Error::io("lock", &path, e)),
+            }
+            let same = match (file.metadata(), std::fs::metadata(&path)) {
+                (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+                _ => false,
+            };
+            if !same {
+                continue;
+            }
+            if let Some(pid) = read_pid(&mut file).filter(|&p| p != std::process::id()) {
+                notice(format!(
+                    "{}: replaced a stale lock left by pid {pid}, which is no longer running",
+                    path.display()
+                ));
+            }
+            let mine = format!("{}\n", std::process::id());
+            file.set_len(0)
+                .and_then(|()| file.seek(SeekFrom::Start(0)))
+                .and_then(|_| file.write_all(mine.as_bytes()))
+                .map_err(|e| Error::io("write lock file", &path, e))?;
+            return Ok(Self { path, file });
+        }
+        Err(Error::format(
+            &path,
+            "the lock file keeps being replaced by other runs; try again",
+        ))
+    }
+
+    /// The lock file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        // Remove first, then release: a waiter that opened the old file finds it unlinked
+        // and opens the path afresh.
+        let _ = std::fs::remove_file(&self.path);
+        let _ = self.file.unlock();
+    }
+}
+
+/// The pid written in a lock file, if it holds one.
+fn read_pid(file: &mut File) -> Option<u32> {
+    let mut text = String::new();
+    file.seek(SeekFrom::Start(0)).ok()?;
+    file.take(64).read_to_string(&mut text).ok()?;
+    text.trim().parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn second_holder_refused_then_released() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s.safetensors");
+        let mut notes = Vec::new();
+        let a = OutputLock::acquire(&out, &mut |n| notes.push(n)).unwrap();
+        let text = std::fs::read_to_string(a.path()).unwrap();
+        assert_eq!(text.trim(), std::process::id().to_string());
+        // flock locks belong to the open file, so a second open in this process conflicts.
+        let e = OutputLock::acquire(&out, &mut |n| notes.push(n))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("s.safetensors.lock") && e.contains(&format!("pid {}", std::process::id())),
+            "{e}"
+        );
+        drop(a);
+        assert!(!lock_path(&out).exists());
+        let _b = OutputLock::acquire(&out, &mut |n| notes.push(n)).unwrap();
+        assert!(notes.is_empty(), "{notes:?}");
+    }
+
+    #[test]
+    fn stale_lock_is_replaced_with_a_notice() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s.safetensors");
+        std::fs::write(lock_path(&out), "4194301\n").unwrap();
+        let mut notes = Vec::new();
+        let _a = OutputLock::acquire(&out, &mut |n| notes.push(n)).unwrap();
+        assert_eq!(notes.len(), 1);
+        assert!(
+            notes[0].contains("stale lock left by pid 4194301"),
+            "{notes:?}"
+        );
+    }
+}
