@@ -214,8 +214,8 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
     }
     let tmp = tempdir();
     let imgs = tmp.path().join("imgs");
-    let n = 12;
-    write_images(&imgs, 45, n, 700, 560);
+    // Large images and --batch 1, so that writing the rows takes most of a run.
+    write_images(&imgs, 45, 16, 1400, 1100);
     let inputs = snapshot(&imgs);
     let model = fixture("tokens_reg4.onnx");
     let args = |out: &Path| {
@@ -247,8 +247,9 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
     let old = b"an old complete store".to_vec();
     std::fs::write(&out, &old).unwrap();
     let mut r = rng(46);
-    let mut finished = false;
-    for _ in 0..8 {
+    // Kills that caught a run with some rows written: the case that matters most.
+    let mut mid_rows = 0;
+    for _ in 0..10 {
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
             .args(args(&out))
             .env("XDG_RUNTIME_DIR", std::env::temp_dir())
@@ -264,14 +265,20 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
             now == old || now == want,
             "after a kill the store is neither old nor new"
         );
-        finished |= status.success();
-        assert!(!lock_path(&out).exists() || !status.success());
+        if !status.success() && progress_path(&out).exists() {
+            mid_rows += 1;
+        }
+        if status.success() {
+            assert!(!lock_path(&out).exists() && !partial_path(&out).exists());
+        }
     }
-    let notices = assert_ok(&reefscout(
+    assert!(
+        mid_rows >= 1,
+        "no kill landed while rows were being written"
+    );
+    assert_ok(&reefscout(
         &args(&out).iter().map(String::as_str).collect::<Vec<_>>(),
     ));
-    let _ = finished;
-    let _ = notices;
     assert_eq!(std::fs::read(&out).unwrap(), want);
     assert!(!partial_path(&out).exists() && !progress_path(&out).exists());
     assert!(!lock_path(&out).exists());
