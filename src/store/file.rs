@@ -6,8 +6,10 @@
 //! without a copy. Writing is resumable ([`PartialStore`]): rows go into `STORE.partial`,
 //! whose header (final shape and metadata) is written first; after each batch the rows are
 //! fsynced and the sidecar `STORE.progress` is replaced atomically with the number of
-//! completed images and a fingerprint of the header. Only a complete file is ever renamed
-//! to `STORE`, so a file at `STORE` is always whole.
+//! completed images, a fingerprint of the header, the fingerprints of the input files and
+//! the sha256 of each completed row, so a resume never continues over changed inputs or
+//! changed rows. Only a complete file is ever renamed to `STORE`, so a file at `STORE` is
+//! always whole.
 //!
 //! Metadata keys (all strings): `format` = [`FORMAT`], `model` (file name), `model_sha256`
 //! (hex), `size`, `patch_size`, `grid_side`, `images` (a JSON array of names, in row order),

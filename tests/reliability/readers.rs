@@ -339,3 +339,29 @@ fn an_embed_output_that_is_an_input_or_not_a_file_is_refused() {
     assert_eq!(snapshot(tmp.path()), before);
     assert!(!std::fs::metadata("/dev/null").unwrap().is_file());
 }
+
+#[test]
+fn list_defaults_parse_to_the_values_shown() {
+    use clap::Parser;
+    let cli = reefscout::cli::Cli::try_parse_from([
+        "reefscout",
+        "score",
+        "--patches",
+        "p",
+        "--exemplars",
+        "e",
+        "--out",
+        "o",
+    ])
+    .unwrap();
+    let reefscout::cli::Command::Score(a) = cli.command else {
+        panic!("not score")
+    };
+    assert_eq!(a.sigma, [0.3, 0.1]);
+    assert_eq!(a.classes, ["target", "context"]);
+    let cli = reefscout::cli::Cli::try_parse_from(["reefscout", "bench"]).unwrap();
+    let reefscout::cli::Command::Bench(b) = cli.command else {
+        panic!("not bench")
+    };
+    assert_eq!(b.backends.len(), 2);
+}
