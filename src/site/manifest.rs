@@ -767,7 +767,7 @@ pub fn parse_cameras(
     grid: &Grid,
     origin: (f64, f64),
 ) -> Result<Vec<Camera>> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim()));
     let header = lines.by_ref().find(|(_, l)| !l.is_empty()).ok_or_else(|| {
         Error::format(
