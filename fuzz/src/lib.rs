@@ -84,6 +84,13 @@ pub fn image(data: &[u8]) {
 
 /// Runs `target` once on each file named on the command line (a crash reproduces this way).
 pub fn replay_args(target: fn(&[u8])) {
+    // A panic aborts, so that a fuzzer running this binary without instrumentation
+    // (`afl-fuzz -n`) sees it as a crash.
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        default(info);
+        std::process::abort();
+    }));
     for path in std::env::args_os().skip(1) {
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
         target(&bytes);
