@@ -11,6 +11,7 @@ mod label;
 mod online;
 mod pipeline;
 mod planners;
+mod reliability;
 mod rewards;
 mod scoring;
 mod sites;
