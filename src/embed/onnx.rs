@@ -26,85 +26,14 @@ pub const OUTPUT_NAME: &str = "last_hidden_state";
 /// then the `onnxruntime` package of `python3` (`…/onnxruntime/capi/libonnxruntime.so*`),
 /// then `/usr/lib`, `/usr/local/lib`, `/usr/lib/x86_64-linux-gnu` and `ldconfig -p`.
 pub fn find_onnxruntime() -> Result<PathBuf> {
-    if let Some(path) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        let path = PathBuf::from(path);
-        if path.is_file() {
-            return Ok(path);
-        }
-        return Err(Error::Runtime(format!(
-            "ORT_DYLIB_PATH={} is not a file; {INSTALL_HINT}",
-            path.display()
-        )));
+    crate::util::dylib::Library {
+        stem: "libonnxruntime.so",
+        env: "ORT_DYLIB_PATH",
+        python: "import onnxruntime, os; print(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi'))",
+        python_what: "python3's onnxruntime package",
+        hint: INSTALL_HINT,
     }
-    if let Some(found) = python_package_dir().and_then(|dir| library_in(&dir.join("capi"))) {
-        return Ok(found);
-    }
-    for dir in ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"] {
-        if let Some(found) = library_in(Path::new(dir)) {
-            return Ok(found);
-        }
-    }
-    if let Some(found) = ldconfig_library() {
-        return Ok(found);
-    }
-    Err(Error::Runtime(format!(
-        "libonnxruntime.so not found (looked at ORT_DYLIB_PATH, python3's onnxruntime package, /usr/lib, /usr/local/lib, /usr/lib/x86_64-linux-gnu and ldconfig -p); {INSTALL_HINT}"
-    )))
-}
-
-/// The directory of `python3`'s `onnxruntime` package, if python3 and the package exist.
-fn python_package_dir() -> Option<PathBuf> {
-    let out = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import onnxruntime, os; print(os.path.dirname(onnxruntime.__file__))",
-        ])
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        return None;
-    }
-    let dir = String::from_utf8(out.stdout).ok()?;
-    let dir = dir.trim();
-    (!dir.is_empty()).then(|| PathBuf::from(dir))
-}
-
-/// `libonnxruntime.so` or a versioned `libonnxruntime.so.X.Y.Z` in `dir`, preferring the
-/// plain name, then the highest-sorting versioned one.
-fn library_in(dir: &Path) -> Option<PathBuf> {
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n == "libonnxruntime.so" || n.starts_with("libonnxruntime.so."))
-                && p.is_file()
-        })
-        .collect();
-    found.sort();
-    let plain = dir.join("libonnxruntime.so");
-    if found.contains(&plain) {
-        return Some(plain);
-    }
-    found.pop()
-}
-
-fn ldconfig_library() -> Option<PathBuf> {
-    let out = std::process::Command::new("ldconfig")
-        .arg("-p")
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .find_map(|line| {
-            let (name, path) = line.split_once("=>")?;
-            let name = name.trim();
-            (name.starts_with("libonnxruntime.so")).then(|| PathBuf::from(path.trim()))
-        })
+    .find()
 }
 
 /// The process-wide ONNX Runtime environment, loaded once from [`find_onnxruntime`]. A

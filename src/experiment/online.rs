@@ -79,6 +79,10 @@ pub struct StepLine {
     pub context: u32,
     pub pushed: bool,
     pub blocks: Vec<[u32; 2]>,
+    /// Milliseconds in decoding, preprocessing and the model (0 for a stored image).
+    pub embed_ms: f64,
+    /// Milliseconds in scoring and planning.
+    pub survey_ms: f64,
 }
 
 /// Where a step's time went.
@@ -200,6 +204,8 @@ impl<'a> OnlineSession<'a> {
             context: step.context,
             pushed: step.pushed,
             blocks: step.blocks.to_vec(),
+            embed_ms: self.last_timing.embed.as_secs_f64() * 1e3,
+            survey_ms: self.last_timing.survey.as_secs_f64() * 1e3,
         })
     }
 

@@ -19,8 +19,8 @@ pub enum SiteSource {
 
 /// A site as its source gives it.
 pub enum Loaded {
-    Synthetic(Site),
-    Dir(LoadedSite),
+    Synthetic(Box<Site>),
+    Dir(Box<LoadedSite>),
 }
 
 impl Loaded {
@@ -36,8 +36,8 @@ impl SiteSource {
     /// Generates or loads the site.
     pub fn load(&self) -> Result<Loaded> {
         Ok(match self {
-            SiteSource::Synthetic(spec) => Loaded::Synthetic(generate(spec)?),
-            SiteSource::Dir(dir) => Loaded::Dir(load_site(dir)?),
+            SiteSource::Synthetic(spec) => Loaded::Synthetic(Box::new(generate(spec)?)),
+            SiteSource::Dir(dir) => Loaded::Dir(Box::new(load_site(dir)?)),
         })
     }
 }

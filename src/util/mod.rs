@@ -2,5 +2,6 @@
 //! the sha256 helper. Everything here sits upstream of every other module.
 
 pub mod atomic;
+pub mod dylib;
 pub mod hash;
 pub mod seeds;

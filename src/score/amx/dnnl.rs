@@ -206,66 +206,12 @@ impl Dnnl {
 /// Finds `libdnnl.so.3`: `DNNL_DYLIB_PATH`, python3's prefix `lib` folder (the PyPI wheel),
 /// `/usr/lib`, `/usr/local/lib`, `/usr/lib/x86_64-linux-gnu`, then `ldconfig -p`.
 pub fn find_dnnl() -> Result<PathBuf> {
-    if let Some(path) = std::env::var_os("DNNL_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        let path = PathBuf::from(path);
-        if path.is_file() {
-            return Ok(path);
-        }
-        return Err(Error::Runtime(format!(
-            "DNNL_DYLIB_PATH={} is not a file; {INSTALL_HINT}",
-            path.display()
-        )));
+    crate::util::dylib::Library {
+        stem: "libdnnl.so.3",
+        env: "DNNL_DYLIB_PATH",
+        python: "import sys, os; print(os.path.join(sys.prefix, 'lib'))",
+        python_what: "python3's prefix lib folder",
+        hint: INSTALL_HINT,
     }
-    if let Some(found) = python_lib_dir().and_then(|dir| library_in(&dir)) {
-        return Ok(found);
-    }
-    for dir in ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"] {
-        if let Some(found) = library_in(Path::new(dir)) {
-            return Ok(found);
-        }
-    }
-    if let Some(found) = ldconfig_library() {
-        return Ok(found);
-    }
-    Err(Error::Runtime(format!(
-        "libdnnl.so.3 not found (looked at DNNL_DYLIB_PATH, python3's prefix lib folder, /usr/lib, /usr/local/lib, /usr/lib/x86_64-linux-gnu and ldconfig -p); {INSTALL_HINT}"
-    )))
-}
-
-/// `sys.prefix/lib` of python3, where a wheel's `data/lib` files land.
-fn python_lib_dir() -> Option<PathBuf> {
-    let out = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import sys, os; print(os.path.join(sys.prefix, 'lib'))",
-        ])
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        return None;
-    }
-    let dir = String::from_utf8(out.stdout).ok()?;
-    let dir = dir.trim();
-    (!dir.is_empty()).then(|| PathBuf::from(dir))
-}
-
-/// `libdnnl.so.3` (oneDNN 3's soname) in `dir`.
-fn library_in(dir: &Path) -> Option<PathBuf> {
-    let path = dir.join("libdnnl.so.3");
-    path.is_file().then_some(path)
-}
-
-fn ldconfig_library() -> Option<PathBuf> {
-    let out = std::process::Command::new("ldconfig")
-        .arg("-p")
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .find_map(|line| {
-            let (name, path) = line.split_once("=>")?;
-            (name.trim().starts_with("libdnnl.so.3")).then(|| PathBuf::from(path.trim()))
-        })
+    .find()
 }
