@@ -29,7 +29,7 @@ pub enum Error {
     Format { path: PathBuf, why: String },
     /// The GPU backend failed (no adapter, a validation error, out of memory, a lost device).
     #[error("gpu: {0}")]
-    Gpu(String),
+    Gpu(GpuError),
     /// ONNX Runtime is missing or could not be loaded; the message says how to install it.
     #[error("{0}")]
     Runtime(String),
@@ -84,6 +84,29 @@ pub fn one_line(err: &(dyn std::error::Error + 'static)) -> String {
         next = e.source();
     }
     line
+}
+
+/// Why the GPU backend is unavailable or failed.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    /// No wgpu adapter at all.
+    #[error(
+        "no wgpu adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers for lavapipe)"
+    )]
+    NoAdapter,
+    /// Only CPU adapters (such as lavapipe), where a hardware GPU was asked for.
+    #[error("no hardware GPU adapter (found {found})")]
+    NoHardwareAdapter { found: String },
+    /// A device request, validation error, out-of-memory or lost device, in words.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl Error {
+    /// A GPU failure described in words.
+    pub fn gpu(why: impl Into<String>) -> Self {
+        Error::Gpu(GpuError::Failed(why.into()))
+    }
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

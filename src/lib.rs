@@ -29,4 +29,4 @@ pub mod store;
 pub mod survey;
 pub mod util;
 
-pub use error::{Error, Result};
+pub use error::{Error, GpuError, Result};

@@ -5,7 +5,7 @@ use super::amx::{AmxEngine, NO_AMX_ENV};
 use super::cpu::CpuEngine;
 use super::gpu::{list_adapters, AdapterPreference, GpuContext, GpuEngine};
 use super::ScoreEngine;
-use crate::{Error, Result};
+use crate::{Error, GpuError, Result};
 
 /// What `--backend` asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -58,7 +58,7 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
         }
         BackendChoice::Gpu => {
             let ctx = GpuContext::new(AdapterPreference::Any).map_err(|e| match e {
-                Error::Gpu(why) => Error::Gpu(format!("--backend gpu: {why}")),
+                Error::Gpu(why) => Error::gpu(format!("--backend gpu: {why}")),
                 other => other,
             })?;
             Ok((Box::new(GpuEngine::from_context(ctx)?), None))
@@ -85,10 +85,9 @@ fn fallback_notice(err: &Error) -> String {
         .map(|i| i.name)
         .collect();
     let why = match err {
-        Error::Gpu(why) if why.starts_with("no hardware GPU adapter") => match cpu_adapters.first()
-        {
+        Error::Gpu(why @ GpuError::NoHardwareAdapter { .. }) => match cpu_adapters.first() {
             Some(name) => format!("no hardware GPU adapter (found {name})"),
-            None => why.clone(),
+            None => why.to_string(),
         },
         other => other.to_string(),
     };

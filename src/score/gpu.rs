@@ -22,7 +22,7 @@ use super::{
     block_of_patch, redecide, validate_jobs, BackendKind, ImageScore, Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
-use crate::{Error, Result};
+use crate::{Error, GpuError, Result};
 use std::collections::HashSet;
 use std::sync::{mpsc, Mutex};
 use wgpu::util::DeviceExt;
@@ -87,10 +87,7 @@ impl GpuContext {
     pub fn new(prefer: AdapterPreference) -> Result<Self> {
         let mut adapters = list_adapters();
         if adapters.is_empty() {
-            return Err(Error::Gpu(
-                "no wgpu adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers for lavapipe)"
-                    .into(),
-            ));
+            return Err(Error::Gpu(GpuError::NoAdapter));
         }
         adapters.sort_by_key(|a| {
             let i = a.get_info();
@@ -99,10 +96,9 @@ impl GpuContext {
         let adapter = adapters.remove(0);
         let info = adapter.get_info();
         if prefer == AdapterPreference::HardwareOnly && info.device_type == wgpu::DeviceType::Cpu {
-            return Err(Error::Gpu(format!(
-                "no hardware GPU adapter (found {})",
-                adapter_label(&info)
-            )));
+            return Err(Error::Gpu(GpuError::NoHardwareAdapter {
+                found: adapter_label(&info),
+            }));
         }
         Self::from_adapter(&adapter)
     }
@@ -118,7 +114,7 @@ impl GpuContext {
             ..Default::default()
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
-            Error::Gpu(format!("request a device on {}: {e}", adapter_label(&info)))
+            Error::gpu(format!("request a device on {}: {e}", adapter_label(&info)))
         })?;
         Ok(Self {
             device,
@@ -280,7 +276,7 @@ impl std::fmt::Debug for GpuEngine {
 fn pop_scope(scope: wgpu::ErrorScopeGuard, what: &str) -> Result<()> {
     match pollster::block_on(scope.pop()) {
         None => Ok(()),
-        Some(e) => Err(Error::Gpu(format!("{what}: {e}"))),
+        Some(e) => Err(Error::gpu(format!("{what}: {e}"))),
     }
 }
 
@@ -320,7 +316,7 @@ impl GpuEngine {
     /// Forces a kernel variant (tests run the workgroup-tiled kernels on lavapipe this way).
     pub fn with_variant(mut self, variant: Variant) -> Result<Self> {
         if variant == Variant::WorkgroupTileSubgroup && !subgroups_fit(&self.info, &self.device) {
-            return Err(Error::Gpu(format!(
+            return Err(Error::gpu(format!(
                 "{} has no subgroups of 8..=128 lanes",
                 adapter_label(&self.info)
             )));
@@ -370,7 +366,7 @@ impl GpuEngine {
         let row_bytes = dim4 as u64 * 16;
         let rows = self.chunk_limit / row_bytes;
         if rows == 0 {
-            return Err(Error::Gpu(format!(
+            return Err(Error::gpu(format!(
                 "one patch row of {row_bytes} bytes exceeds the {} bytes per binding",
                 self.chunk_limit
             )));
@@ -475,7 +471,7 @@ impl GpuEngine {
         let out_bytes = (patches * 4) as u64;
         let count_bytes = (classes * (1 + blocks) * 4) as u64;
         if out_bytes > lim || count_bytes > lim || 2 * out_bytes + count_bytes > max_readback {
-            return Err(Error::Gpu(format!(
+            return Err(Error::gpu(format!(
                 "one image's {patches} results or counts exceed the {lim} bytes per binding"
             )));
         }
@@ -486,7 +482,7 @@ impl GpuEngine {
             let rows: usize = job.classes.iter().map(|s| s.len()).sum();
             let bytes = (rows * dim4 * 16) as u64;
             if bytes > lim {
-                return Err(Error::Gpu(format!(
+                return Err(Error::gpu(format!(
                     "job {j}: {rows} exemplars need {bytes} bytes, over the {lim} bytes per binding"
                 )));
             }
@@ -586,7 +582,7 @@ impl GpuEngine {
                 let max_rows = group.iter().map(|t| t.rows as usize).max().unwrap_or(0);
                 let x = max_rows.div_ceil(rows_per_wg);
                 if x > max_groups {
-                    return Err(Error::Gpu(format!(
+                    return Err(Error::gpu(format!(
                         "{max_rows} rows need {x} workgroups, over the {max_groups} per dimension"
                     )));
                 }
@@ -610,7 +606,7 @@ impl GpuEngine {
         let mut cache = self
             .cache
             .lock()
-            .map_err(|_| Error::Gpu("upload cache poisoned by an earlier panic".into()))?;
+            .map_err(|_| Error::gpu("upload cache poisoned by an earlier panic"))?;
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let work = (|| -> Result<wgpu::Buffer> {
@@ -742,15 +738,15 @@ impl GpuEngine {
         });
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("wait for the device: {e}")))?;
+            .map_err(|e| Error::gpu(format!("wait for the device: {e}")))?;
         rx.recv()
-            .map_err(|_| Error::Gpu("readback callback never ran".into()))?
-            .map_err(|e| Error::Gpu(format!("map the readback buffer: {e}")))?;
+            .map_err(|_| Error::gpu("readback callback never ran"))?
+            .map_err(|e| Error::gpu(format!("map the readback buffer: {e}")))?;
         let (scores, codes, counts) = {
             let view = readback
                 .slice(..)
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("read the readback buffer: {e}")))?;
+                .map_err(|e| Error::gpu(format!("read the readback buffer: {e}")))?;
             let n = jobs.len() * p * 4;
             let scores: Vec<f32> = bytemuck::pod_collect_to_vec(&view[..n]);
             let codes: Vec<u32> = bytemuck::pod_collect_to_vec(&view[n..2 * n]);
