@@ -134,7 +134,7 @@ mod tests {
 
     #[test]
     fn names_with_commas_quotes_and_newlines_round_trip() {
-        let mut c = curve("target", "none", 1.0);
+        let mut c = curve("target", "fixed", 1.0);
         c.site = "palau, \"north\"\nreef".into();
         c.species = "a,b\r\n".into();
         let text = curves_csv(&[c.clone()]);

@@ -279,13 +279,13 @@ mod tests {
         };
         vec![
             mk("lawnmower", "none", 0.0, 0.0),
-            mk("target", "none", 2.0, 6.0),
+            mk("target", "fixed", 2.0, 6.0),
             mk("ec", "fixed", 1.2, 5.0),
             mk("ec", "running", 1.6, 5.0),
             mk("target+ec", "fixed", 3.0, 5.0),
             mk("target+ec", "running", 4.0, 4.0),
             mk("segmentation", "none", 2.5, 7.0),
-            mk("segmentation+target", "none", 3.5, 6.0),
+            mk("segmentation+target", "fixed", 3.5, 6.0),
         ]
     }
 
@@ -323,7 +323,7 @@ mod tests {
         let mut curves = sample_curves();
         curves[1].mean_pct[10] = f64::NAN;
         let err = reward_plot_png(&curves, "bad").unwrap_err().to_string();
-        assert!(err.contains("palau/acropora/target/none"), "{err}");
+        assert!(err.contains("palau/acropora/target/fixed"), "{err}");
     }
 
     #[test]

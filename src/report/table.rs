@@ -112,7 +112,7 @@ mod tests {
     fn table_holds_values_grouped_and_aligned() {
         let curves = [
             curve("palau", "acropora", "lawnmower", "none", 1.0),
-            curve("hawaii", "porites", "target", "none", 2.0),
+            curve("hawaii", "porites", "target", "fixed", 2.0),
             curve("palau", "acropora", "target+ec", "running", 1.5),
         ];
         let table = reward_table(&curves, &[25, 40, 50, 100, 150]);
