@@ -27,7 +27,12 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = DEMO_DIM)]
     pub dim: usize,
     /// Sites to run (default: the paper's two, sparse and uniform; also patchy, drift).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = SiteKind::PAPER)]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "sparse,uniform"
+    )]
     pub sites: Vec<SiteKind>,
     #[command(flatten)]
     pub survey: SurveyArgs,

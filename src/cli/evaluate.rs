@@ -139,6 +139,8 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         None => <BackendChoice as clap::ValueEnum>::from_str(&spec.backend, true)
             .map_err(|e| Error::config("backend", &spec.backend, e))?,
     };
+    // Refuse a folder of another experiment before the engine says anything.
+    ev::state::prepare_out(out, &spec, &text)?;
     let (engine, notice) = make_engine(choice)?;
     if let Some(n) = notice {
         eprintln!("{n}");

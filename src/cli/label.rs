@@ -25,7 +25,7 @@ pub struct LabelArgs {
     #[arg(long)]
     pub allow_remote: bool,
     /// Default thresholds σ_target,σ_context (the page's slider moves σ_target).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
+    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
     pub sigma: Vec<f32>,
     /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]

@@ -40,7 +40,7 @@ pub struct OnlineArgs {
     #[arg(long, value_delimiter = ',', num_args = 2)]
     pub start: Option<Vec<usize>>,
     /// Thresholds σ_target,σ_context.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
+    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
     pub sigma: Vec<f32>,
     #[command(flatten)]
     pub survey: SurveyArgs,

@@ -50,7 +50,7 @@ pub struct SimulateArgs {
     pub survey: SurveyArgs,
     /// Thresholds σ_target,σ_context (the paper's, for DINOv2: 0.3,0.1). Other models need
     /// their own: the descriptor model's unrelated patches reach cosine 0.1 easily.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.3f32, 0.1])]
+    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
     pub sigma: Vec<f32>,
     /// Also write every trial's path as CSV (`policy,context,trial,step,row,col`).
     #[arg(long)]

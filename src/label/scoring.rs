@@ -73,9 +73,17 @@ pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
         image: req.image,
         classes: vec![&target],
     };
+    // The displayed cosine-max, accurate to f32 on every engine (`score` with threshold 0;
+    // `class_maxima` may be as coarse as the engine's band, bf16 on AMX).
+    let raw = ScoreParams {
+        sigma: vec![0.0],
+        split: 1,
+        epsilon,
+    };
     let target_scores = engine
-        .class_maxima(store, std::slice::from_ref(&alone))?
+        .score(store, std::slice::from_ref(&alone), &raw)?
         .pop()
+        .map(|s| s.score)
         .unwrap_or_default();
     // The target alone decides which patches the context sample may take.
     let target_only = ScoreParams {

@@ -342,26 +342,20 @@ fn an_embed_output_that_is_an_input_or_not_a_file_is_refused() {
 
 #[test]
 fn list_defaults_parse_to_the_values_shown() {
-    use clap::Parser;
-    let cli = reefscout::cli::Cli::try_parse_from([
-        "reefscout",
-        "score",
-        "--patches",
-        "p",
-        "--exemplars",
-        "e",
-        "--out",
-        "o",
-    ])
-    .unwrap();
-    let reefscout::cli::Command::Score(a) = cli.command else {
-        panic!("not score")
+    // `--help` shows each list default in the syntax the parser takes back.
+    let help = |args: &[&str]| {
+        let o = crate::common::reefscout(args);
+        assert!(o.status.success());
+        String::from_utf8_lossy(&o.stdout).into_owned()
     };
-    assert_eq!(a.sigma, [0.3, 0.1]);
-    assert_eq!(a.classes, ["target", "context"]);
-    let cli = reefscout::cli::Cli::try_parse_from(["reefscout", "bench"]).unwrap();
-    let reefscout::cli::Command::Bench(b) = cli.command else {
-        panic!("not bench")
-    };
-    assert_eq!(b.backends.len(), 2);
+    let score = help(&["score", "--help"]);
+    assert!(score.contains("[default: 0.3,0.1]"), "{score}");
+    assert!(score.contains("[default: target,context]"), "{score}");
+    let bench = help(&["bench", "--help"]);
+    assert!(bench.contains("[default: cpu,gpu]"), "{bench}");
+    // And those texts parse: the refusal is about the shape, not the flags.
+    let o = crate::common::reefscout(&["bench", "--backends", "cpu,gpu", "--shapes", "nope"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("nope"), "{err}");
+    assert!(!err.contains("--backends"), "{err}");
 }
