@@ -10,7 +10,7 @@ use crate::{Error, GpuError, Result};
 /// What `--backend` asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum BackendChoice {
-    /// wgpu on a hardware GPU; otherwise the CPU engine, with a notice.
+    /// wgpu on a hardware GPU; otherwise the fp32 CPU engine, with a notice.
     #[default]
     Auto,
     /// wgpu on any adapter, a CPU one such as lavapipe included; an error where none exists.
@@ -67,11 +67,10 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
             .and_then(GpuEngine::from_context)
         {
             Ok(engine) => Ok((Box::new(engine), None)),
-            Err(e) => {
-                let (engine, cpu) = make_cpu_engine();
-                let cpu = cpu.trim_start_matches("notice: ");
-                Ok((engine, Some(format!("{}; {cpu}", fallback_notice(&e)))))
-            }
+            // The fp32 engine: inside the simulator the AMX engine's wider re-decision band
+            // costs more than its GEMM saves (measured: demo 162 s on `cpu` against 44 s on
+            // `cpu-f32`), so `auto` keeps the faster one; `cpu` chooses AMX explicitly.
+            Err(e) => Ok((Box::new(CpuEngine::default()), Some(fallback_notice(&e)))),
         },
     }
 }
