@@ -2,8 +2,8 @@
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
 # Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Slurm and munge (for the
 # single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
-# browser test drives it headless), and from PyPI onnxruntime, oneDNN (the AMX bf16
-# scoring engine loads its libdnnl.so.3) and OpenVINO (bf16 embedding).
+# browser test drives it headless), and from PyPI onnxruntime and oneDNN (the AMX bf16
+# scoring engine loads its libdnnl.so.3).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -25,7 +25,4 @@ if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
 fi
 if ! python3 -c "import os, sys; sys.exit(not os.path.isfile(os.path.join(sys.prefix, 'lib', 'libdnnl.so.3')))" >/dev/null 2>&1; then
     python3 -m pip install -q onednn-cpu-gomp==2023.2.0
-fi
-if ! python3 -c "import openvino" >/dev/null 2>&1; then
-    python3 -m pip install -q openvino==2026.4.1
 fi
