@@ -17,112 +17,21 @@
 //! use and cached by [`PatchStore::id`], so the simulator's per-step calls re-upload
 //! nothing.
 
+mod context;
+mod layout;
+
+pub use context::{adapter_label, list_adapters, AdapterPreference, GpuContext};
+use layout::{ClassRange, CountUniform, ScoreUniform, Task};
+
 use super::shaders::Kernel;
 use super::{
     block_of_patch, redecide, validate_jobs, BackendKind, ImageScore, Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
-use crate::{Error, GpuError, Result};
+use crate::{Error, Result};
 use std::collections::HashSet;
 use std::sync::{mpsc, Mutex};
 use wgpu::util::DeviceExt;
-
-/// Which adapter [`GpuContext::new`] looks for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AdapterPreference {
-    /// Only a hardware adapter (discrete, integrated or virtual GPU); refuse a CPU one.
-    HardwareOnly,
-    /// The best adapter there is: hardware first, then a CPU adapter such as lavapipe.
-    Any,
-    /// A CPU adapter (lavapipe) first, then hardware: what tests use.
-    Software,
-}
-
-/// An adapter's device and queue, with what the engine needs to know about them.
-pub struct GpuContext {
-    pub device: wgpu::Device,
-    pub queue: wgpu::Queue,
-    pub info: wgpu::AdapterInfo,
-}
-
-/// A short description of an adapter, such as `llvmpipe (LLVM 15.0.6, 256 bits) (Cpu, vulkan)`.
-pub fn adapter_label(info: &wgpu::AdapterInfo) -> String {
-    format!("{} ({:?}, {})", info.name, info.device_type, info.backend)
-}
-
-fn type_rank(t: wgpu::DeviceType, prefer: AdapterPreference) -> u32 {
-    use wgpu::DeviceType::*;
-    let hw = match t {
-        DiscreteGpu => 0,
-        IntegratedGpu => 1,
-        VirtualGpu => 2,
-        Other => 3,
-        Cpu => 4,
-    };
-    match (prefer, t) {
-        (AdapterPreference::Software, Cpu) => 0,
-        (AdapterPreference::Software, _) => 1 + hw,
-        _ => hw,
-    }
-}
-
-fn backend_rank(b: wgpu::Backend) -> u32 {
-    match b {
-        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
-        wgpu::Backend::Gl => 1,
-        _ => 2,
-    }
-}
-
-/// Every adapter wgpu finds (the environment's `WGPU_BACKEND` applies).
-pub fn list_adapters() -> Vec<wgpu::Adapter> {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
-}
-
-impl GpuContext {
-    /// Picks an adapter by `prefer` and opens a device with the adapter's own limits (so
-    /// the largest buffers it allows) and subgroups where offered.
-    pub fn new(prefer: AdapterPreference) -> Result<Self> {
-        let mut adapters = list_adapters();
-        if adapters.is_empty() {
-            return Err(Error::Gpu(GpuError::NoAdapter));
-        }
-        adapters.sort_by_key(|a| {
-            let i = a.get_info();
-            (type_rank(i.device_type, prefer), backend_rank(i.backend))
-        });
-        let adapter = adapters.remove(0);
-        let info = adapter.get_info();
-        if prefer == AdapterPreference::HardwareOnly && info.device_type == wgpu::DeviceType::Cpu {
-            return Err(Error::Gpu(GpuError::NoHardwareAdapter {
-                found: adapter_label(&info),
-            }));
-        }
-        Self::from_adapter(&adapter)
-    }
-
-    /// Opens a device on a given adapter.
-    pub fn from_adapter(adapter: &wgpu::Adapter) -> Result<Self> {
-        let info = adapter.get_info();
-        let features = adapter.features() & wgpu::Features::SUBGROUP;
-        let desc = wgpu::DeviceDescriptor {
-            label: Some("reefscout"),
-            required_features: features,
-            required_limits: adapter.limits(),
-            ..Default::default()
-        };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
-            Error::gpu(format!("request a device on {}: {e}", adapter_label(&info)))
-        })?;
-        Ok(Self {
-            device,
-            queue,
-            info,
-        })
-    }
-}
 
 /// The fused score kernel variant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -181,53 +90,6 @@ fn subgroups_fit(info: &wgpu::AdapterInfo, device: &wgpu::Device) -> bool {
         && info.subgroup_min_size.is_power_of_two()
         && info.subgroup_max_size.is_power_of_two()
 }
-
-/// Per-dispatch parameters of the fused kernel (`Params` in the WGSL).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ScoreUniform {
-    task_base: u32,
-    dim4: u32,
-    epsilon: f32,
-    _pad: u32,
-}
-
-/// A run of patch rows of one job inside one slab (`Task` in the WGSL).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Task {
-    row_start: u32,
-    rows: u32,
-    out_start: u32,
-    class_base: u32,
-    n_classes: u32,
-    _pad: [u32; 3],
-}
-
-/// One class's exemplar rows and threshold (`ClassRange` in the WGSL).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ClassRange {
-    lo: u32,
-    hi: u32,
-    sigma: f32,
-    _pad: u32,
-}
-
-/// Parameters of the counts kernel (`CountParams` in the WGSL).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CountUniform {
-    patches: u32,
-    classes: u32,
-    blocks: u32,
-    _pad: u32,
-}
-
-const _: () = assert!(std::mem::size_of::<ScoreUniform>() == 16);
-const _: () = assert!(std::mem::size_of::<Task>() == 32);
-const _: () = assert!(std::mem::size_of::<ClassRange>() == 16);
-const _: () = assert!(std::mem::size_of::<CountUniform>() == 16);
 
 /// Default bytes of patch slabs kept on the device between calls.
 pub const DEFAULT_CACHE_BUDGET_BYTES: u64 = 1 << 30;
