@@ -147,7 +147,7 @@ impl SpeciesRun {
 /// (patch counts after the argmax, what the planner follows) and the detection scores (the
 /// mean thresholded cosine-max S̃ of each class, before the argmax, so a patch can score
 /// for both). These feed the paper's per-cell heatmaps and its monotonicity scatter.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct CellMaps {
     /// The grid the per-cell vectors are laid out on, row-major.
     pub rows: usize,

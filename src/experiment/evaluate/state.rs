@@ -114,19 +114,6 @@ pub struct CurveRecord {
     pub trials: usize,
 }
 
-/// The per-cell maps of the Fixed buffer, for the heatmaps and the scatter.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MapsRecord {
-    pub rows: usize,
-    pub cols: usize,
-    pub target: Vec<u32>,
-    pub context: Vec<u32>,
-    pub target_score: Vec<f64>,
-    pub context_score: Vec<f64>,
-    pub gt: Vec<f64>,
-    pub clicked_cell: Option<usize>,
-}
-
 /// Everything a complete unit recorded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UnitRecord {
@@ -139,7 +126,8 @@ pub struct UnitRecord {
     pub curves: Vec<CurveRecord>,
     /// The simulator's counters (`RunStats`).
     pub stats: serde_json::Map<String, serde_json::Value>,
-    pub maps: MapsRecord,
+    /// The per-cell maps of the Fixed buffer, for the heatmaps and the scatter.
+    pub maps: crate::sim::CellMaps,
     pub wall_s: f64,
     pub engine: String,
     /// The site's source: synthetic parameters, or the store and model hashes.
@@ -158,7 +146,6 @@ impl UnitRecord {
             serde_json::Value::Object(m) => m,
             _ => Default::default(),
         };
-        let m = &run.maps;
         UnitRecord {
             id: unit.id(),
             unit: unit.clone(),
@@ -177,16 +164,7 @@ impl UnitRecord {
                 })
                 .collect(),
             stats,
-            maps: MapsRecord {
-                rows: m.rows,
-                cols: m.cols,
-                target: m.target.clone(),
-                context: m.context.clone(),
-                target_score: m.target_score.clone(),
-                context_score: m.context_score.clone(),
-                gt: m.gt.clone(),
-                clicked_cell: m.clicked_cell,
-            },
+            maps: run.maps.clone(),
             wall_s,
             engine,
             site_info,
@@ -212,7 +190,6 @@ impl UnitRecord {
 
     /// The unit as a `SpeciesRun`, for the per-cell figures.
     pub fn species_run(&self) -> Result<SpeciesRun> {
-        let m = &self.maps;
         Ok(SpeciesRun {
             site: self.unit.site.clone(),
             species: self.unit.species.clone(),
@@ -223,16 +200,7 @@ impl UnitRecord {
             context_sample: self.context_sample.clone(),
             curves: self.reward_curves()?,
             stats: Default::default(),
-            maps: crate::sim::CellMaps {
-                rows: m.rows,
-                cols: m.cols,
-                target: m.target.clone(),
-                context: m.context.clone(),
-                target_score: m.target_score.clone(),
-                context_score: m.context_score.clone(),
-                gt: m.gt.clone(),
-                clicked_cell: m.clicked_cell,
-            },
+            maps: self.maps.clone(),
             paths: Vec::new(),
         })
     }
