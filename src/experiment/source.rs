@@ -1,46 +1,12 @@
-//! Where a site comes from: the embedded synthetic reef (a kind and a seed) or a site
-//! directory with its embedding store, loaded into a [`Site`] the simulator can replay.
+//! A site directory with its embedding store, loaded into a [`Site`] the simulator can
+//! replay (the synthetic reef comes from `site::synthetic::generate`; `evaluate`'s
+//! experiment file names either).
 
 use crate::site::manifest::SiteDir;
-use crate::site::synthetic::{generate, SyntheticSpec};
 use crate::site::Site;
 use crate::store::file::StoreFile;
 use crate::{Error, Result};
-use std::path::{Path, PathBuf};
-
-/// A site to run.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SiteSource {
-    /// The embedded synthetic reef.
-    Synthetic(SyntheticSpec),
-    /// A site directory (site.toml, cameras.csv, labels, images, embedding store).
-    Dir(PathBuf),
-}
-
-/// A site as its source gives it.
-pub enum Loaded {
-    Synthetic(Box<Site>),
-    Dir(Box<LoadedSite>),
-}
-
-impl Loaded {
-    pub fn site(&self) -> &Site {
-        match self {
-            Loaded::Synthetic(site) => site,
-            Loaded::Dir(loaded) => &loaded.site,
-        }
-    }
-}
-
-impl SiteSource {
-    /// Generates or loads the site.
-    pub fn load(&self) -> Result<Loaded> {
-        Ok(match self {
-            SiteSource::Synthetic(spec) => Loaded::Synthetic(Box::new(generate(spec)?)),
-            SiteSource::Dir(dir) => Loaded::Dir(Box::new(load_site(dir)?)),
-        })
-    }
-}
+use std::path::Path;
 
 /// A loaded site, ready for the simulator, with its orthomosaic thumbnail where it has one.
 pub struct LoadedSite {
