@@ -2,7 +2,8 @@
 # Installs what the tests and the GPU backend need on a fresh Debian machine:
 # Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Slurm and munge (for the
 # single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
-# browser test drives it headless), and from PyPI onnxruntime and oneDNN (the AMX bf16
+# browser test drives it headless; Firefox ESR and Python's websockets for the same check
+# in Firefox), and from PyPI onnxruntime and oneDNN (the AMX bf16
 # scoring engine loads its libdnnl.so.3).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
@@ -19,6 +20,13 @@ fi
 if [ ! -x /usr/bin/chromium ]; then
     sudo_if_needed apt-get update -qq
     sudo_if_needed apt-get install -y -qq chromium >/dev/null
+fi
+if [ ! -x /usr/bin/firefox-esr ]; then
+    sudo_if_needed apt-get update -qq
+    sudo_if_needed apt-get install -y -qq firefox-esr >/dev/null
+fi
+if ! python3 -c "import websockets" >/dev/null 2>&1; then
+    python3 -m pip install -q websockets==17.4
 fi
 if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
     python3 -m pip install -q onnxruntime==1.31.1

@@ -8,6 +8,7 @@
 //! store writer: no ONNX Runtime is needed.
 
 mod browser;
+mod firefox;
 mod speed;
 
 use crate::common::{reefscout, tempdir};
