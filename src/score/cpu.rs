@@ -8,8 +8,7 @@
 
 use super::decide::{image_score, redecide_patches};
 use super::{
-    block_of_patch, decide, validate_job_dims, validate_jobs, BackendKind, ExemplarSet, ImageScore,
-    Job, ScoreEngine, ScoreParams,
+    decide, validate_job_dims, BackendKind, ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
 use crate::Result;
@@ -162,17 +161,13 @@ impl ScoreEngine for CpuEngine {
         format!("cpu ({} threads)", rayon::current_num_threads())
     }
 
-    fn score(
+    fn score_checked(
         &self,
         store: &PatchStore,
         jobs: &[Job<'_>],
         params: &ScoreParams,
+        block_of: &[u32],
     ) -> Result<Vec<ImageScore>> {
-        if jobs.is_empty() {
-            return Ok(Vec::new());
-        }
-        let side = validate_jobs(store, jobs, params)?;
-        let block_of = block_of_patch(side, params.split);
         let p = store.patches();
         let chunk = self.chunk_rows.max(1);
         let dim = store.dim();
@@ -190,12 +185,12 @@ impl ScoreEngine for CpuEngine {
                         self.score_rows(store, job, &packed, params, i * chunk, cls, sc)
                     })
                     .collect();
-                let mut out = image_score(class, score, &block_of, job.classes.len(), params.split);
+                let mut out = image_score(class, score, block_of, job.classes.len(), params.split);
                 redecide_patches(
                     store,
                     job,
                     &params.sigma,
-                    &block_of,
+                    block_of,
                     &near.concat(),
                     &mut out,
                 );

@@ -219,12 +219,30 @@ pub trait ScoreEngine: Send + Sync {
     fn epsilon(&self, dim: usize) -> f32 {
         ScoreParams::epsilon_for_dim(dim)
     }
-    /// Scores every patch of each job's image against the job's classes.
+    /// Scores every patch of each job's image against the job's classes. The checks and
+    /// the patch-to-sub-block map are shared; each engine does the rest in
+    /// [`ScoreEngine::score_checked`].
     fn score(
         &self,
         store: &PatchStore,
         jobs: &[Job<'_>],
         params: &ScoreParams,
+    ) -> Result<Vec<ImageScore>> {
+        if jobs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let side = validate_jobs(store, jobs, params)?;
+        self.score_checked(store, jobs, params, &block_of_patch(side, params.split))
+    }
+
+    /// [`ScoreEngine::score`] of jobs already checked against the store and `params`, and
+    /// not empty; `block_of` gives each patch's sub-block.
+    fn score_checked(
+        &self,
+        store: &PatchStore,
+        jobs: &[Job<'_>],
+        params: &ScoreParams,
+        block_of: &[u32],
     ) -> Result<Vec<ImageScore>>;
 
     /// Per job, each class's cosine-max (Eq. 5) of every patch, clipped at 0, class-major

@@ -46,5 +46,8 @@ fn label_page_in_headless_firefox_clicks_drags_and_saves() {
     );
     assert!(stdout.contains("firefox check: ok"), "{stdout}");
     let png = std::fs::read(shot_dir.join("page-firefox.png")).unwrap();
-    assert!(image::load_from_memory(&png).is_ok(), "the screenshot is a PNG");
+    assert!(
+        image::load_from_memory(&png).is_ok(),
+        "the screenshot is a PNG"
+    );
 }

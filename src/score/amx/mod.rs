@@ -15,8 +15,7 @@ pub mod dnnl;
 use super::cpu::gemm_nt as sgemm_nt;
 use super::decide::{image_score, redecide_patches, set_decision};
 use super::{
-    block_of_patch, decide, validate_job_dims, validate_jobs, BackendKind, ExemplarSet, ImageScore,
-    Job, ScoreEngine, ScoreParams,
+    decide, validate_job_dims, BackendKind, ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
 };
 use crate::store::PatchStore;
 use crate::{Error, Result};
@@ -384,17 +383,13 @@ impl ScoreEngine for AmxEngine {
         bf16::worst_case_bound(dim).max(ScoreParams::epsilon_for_dim(dim))
     }
 
-    fn score(
+    fn score_checked(
         &self,
         store: &PatchStore,
         jobs: &[Job<'_>],
         params: &ScoreParams,
+        block_of: &[u32],
     ) -> Result<Vec<ImageScore>> {
-        if jobs.is_empty() {
-            return Ok(Vec::new());
-        }
-        let side = validate_jobs(store, jobs, params)?;
-        let block_of = block_of_patch(side, params.split);
         let p = store.patches();
         let chunk = self.chunk_rows.max(1);
         let dim = store.dim();
@@ -444,9 +439,9 @@ impl ScoreEngine for AmxEngine {
                     })
                     .collect::<Result<_>>()?;
                 let banded = banded.concat();
-                let mut out = image_score(class, score, &block_of, job.classes.len(), params.split);
-                let exact = self.refine_f32(store, job, params, &banded, &block_of, &mut out);
-                redecide_patches(store, job, &params.sigma, &block_of, &exact, &mut out);
+                let mut out = image_score(class, score, block_of, job.classes.len(), params.split);
+                let exact = self.refine_f32(store, job, params, &banded, block_of, &mut out);
+                redecide_patches(store, job, &params.sigma, block_of, &exact, &mut out);
                 out.redecided = banded.len() as u32;
                 self.stats.patches.fetch_add(p as u64, Ordering::Relaxed);
                 self.stats

@@ -32,9 +32,7 @@ use plan::Plan;
 use slabs::StoreCache;
 
 use super::shaders::Kernel;
-use super::{
-    block_of_patch, validate_jobs, BackendKind, ImageScore, Job, ScoreEngine, ScoreParams,
-};
+use super::{BackendKind, ImageScore, Job, ScoreEngine, ScoreParams};
 use crate::store::PatchStore;
 use crate::{Error, Result};
 use std::sync::Mutex;
@@ -432,17 +430,13 @@ impl ScoreEngine for GpuEngine {
         )
     }
 
-    fn score(
+    fn score_checked(
         &self,
         store: &PatchStore,
         jobs: &[Job<'_>],
         params: &ScoreParams,
+        block_of: &[u32],
     ) -> Result<Vec<ImageScore>> {
-        if jobs.is_empty() {
-            return Ok(Vec::new());
-        }
-        let side = validate_jobs(store, jobs, params)?;
-        let block_of = block_of_patch(side, params.split);
         let dim4 = store.dim().div_ceil(4);
         let classes = params.sigma.len();
         let blocks = params.split * params.split;
@@ -458,7 +452,7 @@ impl ScoreEngine for GpuEngine {
             blocks,
         )?;
         for range in plan {
-            out.extend(self.score_batch(store, &jobs[range], params, &block_of)?);
+            out.extend(self.score_batch(store, &jobs[range], params, block_of)?);
         }
         Ok(out)
     }
