@@ -1,8 +1,9 @@
 //! `reefscout embed`: images → DINOv2 patch embeddings in a resumable store. The arguments
 //! are checked (files exist, `--size` a multiple of 14, `--batch` ≥ 1, the output's
-//! directory exists) before the model is loaded or any image decoded; the work itself is
-//! [`crate::embed::run`].
+//! directory exists, a runtime that has the precision) before the model is loaded or any
+//! image decoded; the work itself is [`crate::embed::run`].
 
+use crate::embed::inference::{Inference, Precision, Runtime};
 use crate::embed::{self, EmbedConfig};
 use crate::store::file::StoreDtype;
 use crate::{Error, Result};
@@ -32,6 +33,13 @@ pub struct EmbedArgs {
     /// Store the embeddings as f16 instead of f32 (half the disk).
     #[arg(long)]
     pub f16: bool,
+    /// The runtime that runs the model: ONNX Runtime, or OpenVINO (`pip install openvino`).
+    #[arg(long, value_enum, default_value = "ort")]
+    pub runtime: Runtime,
+    /// The model's arithmetic: f32, or bf16 (with `--runtime openvino`; AMX where the CPU
+    /// has it). The store stays f32 (or f16 with `--f16`).
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: Precision,
 }
 
 fn check_file(field: &str, path: &Path) -> Result<()> {
@@ -52,6 +60,7 @@ fn check_file(field: &str, path: &Path) -> Result<()> {
 /// Checks `args` into a run configuration, touching nothing.
 pub fn config(args: &EmbedArgs) -> Result<EmbedConfig> {
     embed::check_size(args.size)?;
+    let inference = Inference::new(args.runtime, args.precision).check()?;
     if args.batch == 0 {
         return Err(Error::config("--batch", 0, "must be at least 1"));
     }
@@ -92,6 +101,7 @@ pub fn config(args: &EmbedArgs) -> Result<EmbedConfig> {
         } else {
             StoreDtype::F32
         },
+        inference,
         progress: std::io::stderr().is_terminal(),
     })
 }
@@ -101,7 +111,7 @@ pub fn run(args: &EmbedArgs) -> anyhow::Result<()> {
     let summary = embed::run(&cfg, &mut |n| eprintln!("{n}"))?;
     let m = &summary.meta;
     println!(
-        "{}: {} images × {} patches × d={} {} ({}), tokens {}",
+        "{}: {} images × {} patches × d={} {} ({}), tokens {}{}",
         summary.out.display(),
         m.images(),
         m.patches(),
@@ -113,7 +123,12 @@ pub fn run(args: &EmbedArgs) -> anyhow::Result<()> {
             registers: m.registers,
             patches: m.patches(),
         }
-        .describe()
+        .describe(),
+        if m.job.inference == Inference::default() {
+            String::new()
+        } else {
+            format!(", {}", m.job.inference.describe())
+        }
     );
     println!(
         "embedded {} images in {:.2} s: {:.2} images/s end to end, {:.2} images/s in the model{} (batch {}, {} intra-op threads){}",

@@ -13,8 +13,8 @@ pub struct StoreArgs {
 
 #[derive(Debug, Clone, clap::Subcommand)]
 pub enum StoreCommand {
-    /// Print a store's shape, dtype, model and hash, preprocessing size, token layout and
-    /// images.
+    /// Print a store's shape, dtype, model and hash, preprocessing size, token layout,
+    /// runtime and precision, and images.
     Info {
         /// The store (a safetensors file written by `reefscout embed`).
         store: PathBuf,
@@ -51,6 +51,8 @@ pub fn info(store: &StoreFile, json: bool) -> String {
             "grid_side": m.grid_side,
             "cls": m.cls,
             "registers": m.registers,
+            "runtime": m.job.inference.runtime.name(),
+            "precision": m.job.inference.precision.name(),
             "images": m.images(),
             "names": names,
         });
@@ -85,6 +87,11 @@ pub fn info(store: &StoreFile, json: bool) -> String {
             m.job.size, m.job.patch_size, m.grid_side, m.grid_side
         ),
         format!("tokens   {} (patches kept)", layout.describe()),
+        format!(
+            "runtime  {}, precision {}",
+            m.job.inference.runtime.name(),
+            m.job.inference.precision.name()
+        ),
         format!("images   {}: {listed}", m.images()),
     ]
     .join("\n")

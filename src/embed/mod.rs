@@ -1,16 +1,21 @@
 //! The embedding stage: images → DINOv2 patch tokens → an embedding store on disk.
 //!
 //! [`run`] lists the images, checks every file header and the model's interface before any
-//! work, then embeds batch after batch. While ONNX Runtime runs one batch, another thread
-//! decodes and preprocesses the next one with rayon, handing it over through a channel that
-//! holds one batch, so decoding stays off the critical path without unbounded memory. Rows
-//! are appended to a resumable [`PartialStore`], which becomes the store only when complete.
+//! work, then embeds batch after batch. While the runtime (ONNX Runtime or OpenVINO) runs
+//! one batch, another thread decodes and preprocesses the next one with rayon, handing it
+//! over through a channel that holds one batch, so decoding stays off the critical path
+//! without unbounded memory. Rows are appended to a resumable [`PartialStore`], which
+//! becomes the store only when complete.
 //!
 //! - [`preprocess`]: decoding and the exact resize/crop/normalise, and click → patch mapping;
-//! - [`onnx`]: finding ONNX Runtime, checking the model, slicing the patch tokens.
+//! - [`onnx`]: finding ONNX Runtime, checking the model, slicing the patch tokens;
+//! - [`openvino`]: the same model on OpenVINO, in f32 or bf16 (`--runtime openvino`);
+//! - [`inference`]: the runtime and precision, and the one runner over both.
 
+pub mod inference;
 pub mod integrity;
 pub mod onnx;
+pub mod openvino;
 pub mod preprocess;
 
 use crate::store::file::{PartialStore, Resume, StoreDtype, StoreJob, StoreMeta};
@@ -126,6 +131,8 @@ pub struct EmbedConfig {
     /// Crop side in pixels, a multiple of [`preprocess::PATCH_SIZE`].
     pub size: u32,
     pub dtype: StoreDtype,
+    /// The runtime and precision (default ONNX Runtime, f32).
+    pub inference: inference::Inference,
     /// Draw a progress bar on stderr (only shown on a terminal).
     pub progress: bool,
 }
@@ -141,9 +148,9 @@ pub struct EmbedSummary {
     pub embedded: usize,
     /// Wall time from the first batch to the finished store.
     pub elapsed: Duration,
-    /// Time spent inside ONNX Runtime.
+    /// Time spent inside the runtime.
     pub model_time: Duration,
-    /// Images and model time after the first batch, whose run includes ONNX Runtime's
+    /// Images and model time after the first batch, whose run includes the runtime's
     /// one-off warm-up (what a steady-state comparison with another runner should use).
     pub steady_images: usize,
     pub steady_model_time: Duration,
@@ -222,7 +229,19 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
 
     let size = cfg.size as usize;
     let patch = preprocess::PATCH_SIZE as usize;
-    let mut model = onnx::Model::open(&cfg.model, size, patch)?;
+    let mut model = inference::Runner::open(&cfg.model, size, patch, cfg.batch, cfg.inference)?;
+    let ran = model.inference();
+    if ran != cfg.inference {
+        say(
+            format!(
+                "{}: OpenVINO runs this CPU in {} only (no bf16 unit); the store records {}",
+                cfg.model.display(),
+                ran.precision.name(),
+                ran.describe()
+            ),
+            &mut notices,
+        );
+    }
     let batch = match model.fixed_batch() {
         Some(b) if b != cfg.batch => {
             say(
@@ -248,6 +267,7 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         patch_size: patch,
         images: entries.iter().map(|e| e.name.clone()).collect(),
         dtype: cfg.dtype,
+        inference: ran,
     };
     // Held until the store is finished: a second run on the same store is refused.
     let _lock = crate::store::lock::OutputLock::acquire(&cfg.out, &mut |n| say(n, &mut notices))?;
@@ -386,7 +406,7 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         steady_images,
         steady_model_time,
         batch,
-        intra_threads: model.intra_threads,
+        intra_threads: model.intra_threads(),
         notices,
     })
 }

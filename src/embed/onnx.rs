@@ -119,6 +119,125 @@ pub struct PatchTokens {
     pub values: Vec<f32>,
 }
 
+/// One model input or output as a runtime reports it, for [`check_interface`].
+#[derive(Debug, Clone)]
+pub struct Outlet {
+    pub name: String,
+    /// `name (f32 [-1, 3, 518, 518])`, for messages.
+    pub desc: String,
+    /// A floating-point tensor of any width.
+    pub float: bool,
+    /// An f32 tensor.
+    pub f32: bool,
+    /// The dimensions, -1 for a dynamic one; `None` where the rank is unknown.
+    pub shape: Option<Vec<i64>>,
+}
+
+/// What [`check_interface`] accepted: the input and output read, and the patches per image.
+#[derive(Debug, Clone)]
+pub struct Interface {
+    pub input: String,
+    pub output: String,
+    /// The batch the input is fixed to, if its first axis is static.
+    pub fixed_batch: Option<usize>,
+    pub patches: usize,
+}
+
+/// Checks a model's inputs and outputs against `size` (a multiple of `patch`): exactly one
+/// input, an f32 `[B, 3, size, size]`; the output `last_hidden_state`, or the only one, f32
+/// `[B, T, d]` with a token count T that [`TokenLayout::from_tokens`] accepts. Every runtime
+/// calls this one check, so a model qualifies alike on each. Every refusal is one line
+/// naming the file and the shapes seen.
+pub fn check_interface(
+    path: &Path,
+    size: usize,
+    patch: usize,
+    inputs: &[Outlet],
+    outputs: &[Outlet],
+) -> Result<Interface> {
+    let floats: Vec<&Outlet> = inputs.iter().filter(|o| o.float).collect();
+    if floats.len() != 1 || inputs.len() != 1 {
+        let names: Vec<&str> = inputs.iter().map(|o| o.desc.as_str()).collect();
+        return Err(Error::format(
+            path,
+            format!(
+                "need exactly one input, a float image tensor [B, 3, H, W]; the model has {} float input(s) among: {}",
+                floats.len(),
+                if names.is_empty() { "none".to_string() } else { names.join(", ") }
+            ),
+        ));
+    }
+    let input = floats[0];
+    let in_desc = &input.desc;
+    if !input.f32 {
+        return Err(Error::format(path, format!("input {in_desc} must be f32")));
+    }
+    let in_shape: &[i64] = input.shape.as_deref().unwrap_or_default();
+    let shape_ok = in_shape.len() == 4
+        && fixed(in_shape[1]).is_none_or(|c| c == 3)
+        && fixed(in_shape[2]).is_none_or(|h| h == size)
+        && fixed(in_shape[3]).is_none_or(|w| w == size);
+    if !shape_ok {
+        return Err(Error::format(
+            path,
+            format!("input {in_desc} does not take [B, 3, {size}, {size}] images (--size {size})"),
+        ));
+    }
+    let fixed_batch = fixed(in_shape[0]).filter(|&b| b > 0);
+
+    let output = outputs
+        .iter()
+        .find(|o| o.name == OUTPUT_NAME)
+        .or_else(|| (outputs.len() == 1).then(|| &outputs[0]))
+        .ok_or_else(|| {
+            let names: Vec<&str> = outputs.iter().map(|o| o.desc.as_str()).collect();
+            Error::format(
+                path,
+                format!(
+                    "no output named `{OUTPUT_NAME}`, and {} outputs to choose from: {}",
+                    outputs.len(),
+                    names.join(", ")
+                ),
+            )
+        })?;
+    let out_desc = &output.desc;
+    if !output.f32 {
+        return Err(Error::format(
+            path,
+            format!("output {out_desc} must be f32"),
+        ));
+    }
+    let patches = (size / patch) * (size / patch);
+    if let Some(shape) = &output.shape {
+        if shape.len() != 3 {
+            return Err(Error::format(
+                path,
+                format!(
+                    "output {out_desc} has rank {}; need [B, T, d] tokens (input {in_desc})",
+                    shape.len()
+                ),
+            ));
+        }
+        if let Some(t) = fixed(shape[1]) {
+            if TokenLayout::from_tokens(t, patches).is_none() {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "output {out_desc} has {t} tokens; {}",
+                        layout_rule(patches, size, patch)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(Interface {
+        input: input.name.clone(),
+        output: output.name.clone(),
+        fixed_batch,
+        patches,
+    })
+}
+
 /// An open model with a checked interface, for one `--size`.
 pub struct Model {
     path: PathBuf,
@@ -179,109 +298,25 @@ impl Model {
             .commit_from_file(path)
             .map_err(|e| Error::format(path, format!("cannot load the ONNX model: {e}")))?;
 
-        let inputs: Vec<String> = session
-            .inputs()
-            .iter()
-            .map(|o| describe_outlet(o.name(), o.dtype()))
-            .collect();
-        let floats: Vec<_> = session
-            .inputs()
-            .iter()
-            .filter(|o| is_float(o.dtype()))
-            .collect();
-        if floats.len() != 1 || session.inputs().len() != 1 {
-            return Err(Error::format(
-                path,
-                format!(
-                    "need exactly one input, a float image tensor [B, 3, H, W]; the model has {} float input(s) among: {}",
-                    floats.len(),
-                    if inputs.is_empty() { "none".to_string() } else { inputs.join(", ") }
-                ),
-            ));
-        }
-        let input = floats[0];
-        let in_desc = describe_outlet(input.name(), input.dtype());
-        if input.dtype().tensor_type() != Some(TensorElementType::Float32) {
-            return Err(Error::format(path, format!("input {in_desc} must be f32")));
-        }
-        let in_shape: Vec<i64> = input
-            .dtype()
-            .tensor_shape()
-            .map(|s| s.to_vec())
-            .unwrap_or_default();
-        let shape_ok = in_shape.len() == 4
-            && fixed(in_shape[1]).is_none_or(|c| c == 3)
-            && fixed(in_shape[2]).is_none_or(|h| h == size)
-            && fixed(in_shape[3]).is_none_or(|w| w == size);
-        if !shape_ok {
-            return Err(Error::format(
-                path,
-                format!(
-                    "input {in_desc} does not take [B, 3, {size}, {size}] images (--size {size})"
-                ),
-            ));
-        }
-        let fixed_batch = fixed(in_shape[0]).filter(|&b| b > 0);
-
-        let outputs: Vec<String> = session
-            .outputs()
-            .iter()
-            .map(|o| describe_outlet(o.name(), o.dtype()))
-            .collect();
-        let output = session
-            .outputs()
-            .iter()
-            .find(|o| o.name() == OUTPUT_NAME)
-            .or_else(|| (session.outputs().len() == 1).then(|| &session.outputs()[0]))
-            .ok_or_else(|| {
-                Error::format(
-                    path,
-                    format!(
-                        "no output named `{OUTPUT_NAME}`, and {} outputs to choose from: {}",
-                        outputs.len(),
-                        outputs.join(", ")
-                    ),
-                )
-            })?;
-        let out_desc = describe_outlet(output.name(), output.dtype());
-        if output.dtype().tensor_type() != Some(TensorElementType::Float32) {
-            return Err(Error::format(
-                path,
-                format!("output {out_desc} must be f32"),
-            ));
-        }
-        let patches = (size / patch) * (size / patch);
-        if let Some(shape) = output.dtype().tensor_shape() {
-            if shape.len() != 3 {
-                return Err(Error::format(
-                    path,
-                    format!(
-                        "output {out_desc} has rank {}; need [B, T, d] tokens (input {in_desc})",
-                        shape.len()
-                    ),
-                ));
-            }
-            if let Some(t) = fixed(shape[1]) {
-                if TokenLayout::from_tokens(t, patches).is_none() {
-                    return Err(Error::format(
-                        path,
-                        format!(
-                            "output {out_desc} has {t} tokens; {}",
-                            layout_rule(patches, size, patch)
-                        ),
-                    ));
-                }
-            }
-        }
+        let outlet = |o: &ort::value::Outlet| Outlet {
+            name: o.name().to_string(),
+            desc: describe_outlet(o.name(), o.dtype()),
+            float: is_float(o.dtype()),
+            f32: o.dtype().tensor_type() == Some(TensorElementType::Float32),
+            shape: o.dtype().tensor_shape().map(|s| s.to_vec()),
+        };
+        let inputs: Vec<Outlet> = session.inputs().iter().map(outlet).collect();
+        let outputs: Vec<Outlet> = session.outputs().iter().map(outlet).collect();
+        let io = check_interface(path, size, patch, &inputs, &outputs)?;
         Ok(Self {
             path: path.to_path_buf(),
-            input: input.name().to_string(),
-            output: output.name().to_string(),
+            input: io.input,
+            output: io.output,
             session,
             size,
             patch,
-            patches,
-            fixed_batch,
+            patches: io.patches,
+            fixed_batch: io.fixed_batch,
             intra_threads: threads,
         })
     }

@@ -172,6 +172,7 @@ fn run_imagery(
             batch: 8,
             size: IMAGERY_PX as u32,
             dtype: StoreDtype::F32,
+            inference: Default::default(),
             progress: false,
         },
         &mut |_| {},

@@ -14,8 +14,12 @@
 //! Metadata keys (all strings): `format` = [`FORMAT`], `model` (file name), `model_sha256`
 //! (hex), `size`, `patch_size`, `grid_side`, `images` (a JSON array of names, in row order),
 //! `dtype` (`F32`/`F16`), `cls` (`true`/`false`) and `registers`: the token layout the
-//! model's output had.
+//! model's output had; and `runtime` (`ort`/`openvino`) and `precision` (`f32`/`bf16`):
+//! what ran the model. Those two are written only where they are not `ort` and `f32`, so a
+//! default run's store is byte-identical to one made before they existed, and a store
+//! without them reads as `ort`, `f32`.
 
+use crate::embed::inference::{Inference, Precision, Runtime};
 use crate::store::PatchStore;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -83,6 +87,8 @@ pub struct StoreJob {
     /// The image names, in row order.
     pub images: Vec<String>,
     pub dtype: StoreDtype,
+    /// The runtime and precision that ran the model.
+    pub inference: Inference,
 }
 
 impl StoreJob {
@@ -125,7 +131,7 @@ impl StoreMeta {
     /// with spaces to a multiple of 8, so the data starts 8-byte aligned.
     pub fn header_json(&self) -> Vec<u8> {
         let j = &self.job;
-        let metadata: BTreeMap<&str, String> = BTreeMap::from([
+        let mut metadata: BTreeMap<&str, String> = BTreeMap::from([
             ("format", FORMAT.to_string()),
             ("model", j.model.clone()),
             ("model_sha256", j.model_sha256.clone()),
@@ -140,6 +146,10 @@ impl StoreMeta {
             ("cls", self.cls.to_string()),
             ("registers", self.registers.to_string()),
         ]);
+        if j.inference != Inference::default() {
+            metadata.insert("runtime", j.inference.runtime.name().to_string());
+            metadata.insert("precision", j.inference.precision.name().to_string());
+        }
         let header = serde_json::json!({
             "__metadata__": metadata,
             TENSOR: {
@@ -211,6 +221,16 @@ impl StoreMeta {
             "false" => false,
             other => return Err(bad(format!("metadata cls `{other}`; need true or false"))),
         };
+        let runtime = match md.get("runtime") {
+            None => Runtime::default(),
+            Some(v) => Runtime::parse(v)
+                .ok_or_else(|| bad(format!("metadata runtime `{v}`; need ort or openvino")))?,
+        };
+        let precision = match md.get("precision") {
+            None => Precision::default(),
+            Some(v) => Precision::parse(v)
+                .ok_or_else(|| bad(format!("metadata precision `{v}`; need f32 or bf16")))?,
+        };
         let job = StoreJob {
             model: get("model")?.clone(),
             model_sha256: get("model_sha256")?.clone(),
@@ -218,6 +238,7 @@ impl StoreMeta {
             patch_size: number("patch_size")?,
             images,
             dtype,
+            inference: Inference::new(runtime, precision),
         };
         let grid_side = number("grid_side")?;
         let meta = StoreMeta {
@@ -452,7 +473,9 @@ pub struct PartialStore {
 impl PartialStore {
     /// Looks for a partial store of `job` at `out`. It resumes only where the sidecar's
     /// fingerprint matches the partial's header and that header records the same model
-    /// file hash, size, patch size, dtype and image list; anything else starts over.
+    /// file hash, size, patch size, dtype and image list; anything else starts over. A
+    /// partial that differs only in its runtime or precision is refused with an error, so
+    /// its rows are not thrown away by a rerun that forgot the flags.
     pub fn find(out: &Path, job: &StoreJob) -> Result<Resume> {
         Self::find_with_inputs(out, job, &[])
     }
@@ -495,6 +518,24 @@ impl PartialStore {
             return start_over("its progress file belongs to another header");
         }
         if meta.job != *job {
+            // Only the runtime or precision differs: the rows already made are good, so
+            // refuse rather than throw them away.
+            let other = meta.job.inference;
+            let same_else = StoreJob {
+                inference: job.inference,
+                ..meta.job.clone()
+            } == *job;
+            if same_else {
+                return Err(Error::format(
+                    &partial,
+                    format!(
+                        "was begun with --runtime {} --precision {}, and this run asks for {}; rerun with those flags to resume it, or delete it to start over",
+                        other.runtime.name(),
+                        other.precision.name(),
+                        job.inference.describe()
+                    ),
+                ));
+            }
             return start_over("it was made with another model, size, dtype or image list");
         }
         if state.completed > meta.images()

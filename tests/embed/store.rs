@@ -17,6 +17,7 @@ fn job(n: usize, dtype: StoreDtype) -> StoreJob {
         patch_size: 14,
         images: (0..n).map(|i| format!("dir/img {i}.png")).collect(),
         dtype,
+        inference: Default::default(),
     }
 }
 

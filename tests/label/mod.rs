@@ -62,6 +62,7 @@ pub fn make_site(dir: &Path) -> PathBuf {
             patch_size: 14,
             images: names,
             dtype: StoreDtype::F32,
+            inference: Default::default(),
         },
         grid_side: SIDE,
         dim: DIM,

@@ -88,6 +88,7 @@ fn label_speed_on_a_30x30_site_at_d768() {
                 patch_size: 14,
                 images: names,
                 dtype: StoreDtype::F32,
+                inference: Default::default(),
             },
             grid_side: 37,
             dim: 768,

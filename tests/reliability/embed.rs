@@ -91,6 +91,7 @@ fn fake_partial(imgs: &Path, out: &Path, done: usize) {
         patch_size: 14,
         images: entries.iter().map(|e| e.name.clone()).collect(),
         dtype: StoreDtype::F32,
+        inference: Default::default(),
     };
     let meta = StoreMeta {
         job,

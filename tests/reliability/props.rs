@@ -118,6 +118,7 @@ fn write_store_seed() {
         patch_size: 14,
         images: vec!["a.jpg".into(), "b,c.jpg".into()],
         dtype: StoreDtype::F16,
+        inference: Default::default(),
     };
     let meta = StoreMeta {
         job,

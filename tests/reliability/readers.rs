@@ -254,6 +254,7 @@ fn a_non_finite_store_row_is_refused_naming_the_image_and_row() {
             patch_size: 14,
             images: vec!["a.jpg".into(), "b.jpg".into(), "c.jpg".into()],
             dtype,
+            inference: Default::default(),
         };
         let meta = StoreMeta {
             job,

@@ -289,6 +289,7 @@ fn fake_store(path: &Path, images: &[&str]) {
             patch_size: 14,
             images: images.iter().map(|s| s.to_string()).collect(),
             dtype: StoreDtype::F32,
+            inference: Default::default(),
         },
         grid_side: 1,
         dim: 2,
