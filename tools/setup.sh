@@ -3,8 +3,8 @@
 # Mesa's CPU Vulkan driver (lavapipe) and the Vulkan loader, Slurm and munge (for the
 # single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
 # browser test drives it headless; Firefox ESR and Python's websockets for the same check
-# in Firefox), and from PyPI onnxruntime and oneDNN (the AMX bf16
-# scoring engine loads its libdnnl.so.3).
+# in Firefox), and from PyPI onnxruntime, oneDNN (the AMX bf16 scoring engine loads its
+# libdnnl.so.3) and OpenVINO (`embed --runtime openvino` loads its libopenvino_c.so).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -33,4 +33,7 @@ if ! python3 -c "import onnxruntime" >/dev/null 2>&1; then
 fi
 if ! python3 -c "import os, sys; sys.exit(not os.path.isfile(os.path.join(sys.prefix, 'lib', 'libdnnl.so.3')))" >/dev/null 2>&1; then
     python3 -m pip install -q onednn-cpu-gomp==2023.2.0
+fi
+if ! python3 -c "import importlib.util, sys; sys.exit(importlib.util.find_spec('openvino') is None)" >/dev/null 2>&1; then
+    python3 -m pip install -q openvino==2026.4.1
 fi

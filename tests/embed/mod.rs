@@ -1,13 +1,14 @@
 //! The embedding stage: preprocessing against independent computations, token-layout
 //! slicing with the tiny fixture models, the store file and its resumable writer, the
-//! `embed` and `store info` commands with their errors, and an end-to-end check on real
-//! reef photographs.
+//! `embed` and `store info` commands with their errors, an end-to-end check on real reef
+//! photographs, and the OpenVINO runtime in f32 and bf16 against ONNX Runtime.
 //!
-//! Tests that need ONNX Runtime find it the way the binary does; where it is missing they
-//! print a notice and pass, except under CI (`CI` set), where they fail.
+//! Tests that need ONNX Runtime or OpenVINO find it the way the binary does; where it is
+//! missing they print a notice and pass, except under CI (`CI` set), where they fail.
 
 mod cli;
 mod models;
+mod openvino;
 mod photos;
 mod preprocess;
 mod store;
