@@ -2,6 +2,7 @@
 """Writes a ViT-B/14-sized ONNX model with seeded random weights, for timing only.
 
     tools/make_vit_random.py [--out /tmp/vitb_random.onnx] [--batch-dynamic] [--size 518]
+                             [--dim 768 --depth 12 --heads 12 --mlp 3072]
 
 It has DINOv2 ViT-B/14's shape and cost, not its weights: a 14×14 stride-14 patch-embedding
 conv to d=768, a CLS token, a learned position embedding (1 + (size/14)² tokens, 1370 at
@@ -11,7 +12,8 @@ no Gelu op, LayerScale like DINOv2), a final LayerNorm, and the output `last_hid
 
 The weights (~86M parameters, ~350 MB) are generated, never committed: the default output is
 outside the repository. Weights are N(0, 0.02²) from a seeded numpy generator, so activations
-stay finite and the file is the same on every run.
+stay finite and the file is the same on every run. `--dim`, `--depth`, `--heads` and `--mlp`
+shrink it (the embed tests build a tiny one to compare bf16 with f32 on a transformer).
 """
 import argparse
 import os
@@ -32,7 +34,7 @@ MLP = 3072
 LN_EPS = 1e-6
 
 
-def build(size, batch_dynamic, seed=0):
+def build(size, batch_dynamic, seed=0, DIM=DIM, DEPTH=DEPTH, HEADS=HEADS, MLP=MLP):
     if size % PATCH:
         raise SystemExit(f"--size {size} is not a multiple of {PATCH}")
     rng = np.random.default_rng(seed)
@@ -91,8 +93,14 @@ def main():
     ap.add_argument("--batch-dynamic", action="store_true", help="make the batch dimension dynamic")
     ap.add_argument("--size", type=int, default=518, help="input side in pixels, a multiple of 14")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dim", type=int, default=DIM, help="token dimension (a multiple of --heads)")
+    ap.add_argument("--depth", type=int, default=DEPTH, help="transformer blocks")
+    ap.add_argument("--heads", type=int, default=HEADS)
+    ap.add_argument("--mlp", type=int, default=MLP, help="MLP hidden width")
     args = ap.parse_args()
-    model = build(args.size, args.batch_dynamic, args.seed)
+    if args.dim % args.heads:
+        raise SystemExit(f"--dim {args.dim} is not a multiple of --heads {args.heads}")
+    model = build(args.size, args.batch_dynamic, args.seed, args.dim, args.depth, args.heads, args.mlp)
     n_params = sum(int(np.prod(t.dims)) for t in model.graph.initializer)
     size = save(model, args.out)
     print(f"wrote {args.out}: {n_params / 1e6:.1f}M parameters, {size / 2**20:.0f} MiB")

@@ -4,7 +4,8 @@
 # single-node Slurm test of `reefscout evaluate`), Debian's Chromium (the label page's
 # browser test drives it headless; Firefox ESR and Python's websockets for the same check
 # in Firefox), and from PyPI onnxruntime, oneDNN (the AMX bf16 scoring engine loads its
-# libdnnl.so.3) and OpenVINO (`embed --runtime openvino` loads its libopenvino_c.so).
+# libdnnl.so.3), OpenVINO (`embed --runtime openvino` loads its libopenvino_c.so) and onnx
+# (an embed test builds a small ViT with tools/make_vit_random.py).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -36,4 +37,7 @@ if ! python3 -c "import os, sys; sys.exit(not os.path.isfile(os.path.join(sys.pr
 fi
 if ! python3 -c "import importlib.util, sys; sys.exit(importlib.util.find_spec('openvino') is None)" >/dev/null 2>&1; then
     python3 -m pip install -q openvino==2026.4.1
+fi
+if ! python3 -c "import onnx, numpy" >/dev/null 2>&1; then
+    python3 -m pip install -q onnx==1.23.2
 fi

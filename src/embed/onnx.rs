@@ -7,6 +7,9 @@
 //! shape `[B, T, d]`. The token layout is read from T for P = (size / 14)² patches:
 //! T = P is patches only, T = 1 + P is CLS then patches, and T = 1 + R + P (R ≥ 1) is CLS,
 //! R register tokens (4 for DINOv2 with registers), then patches.
+//!
+//! The interface check ([`check_interface`]) and the slicing ([`slice_patch_tokens`]) are
+//! runtime-neutral: the OpenVINO runner ([`super::openvino`]) calls the same two.
 
 use crate::{Error, Result};
 use ort::environment::Environment;

@@ -54,13 +54,6 @@ fn load() -> Result<()> {
         .map_err(Error::Runtime)
 }
 
-/// The version of the loaded OpenVINO library, e.g. `2026.4.1-…`.
-pub fn version() -> Result<String> {
-    load()?;
-    let v = ::openvino::version();
-    Ok(v.build_number)
-}
-
 fn type_name(t: ElementType) -> String {
     match t {
         ElementType::F32 => "f32".into(),

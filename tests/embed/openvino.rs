@@ -9,8 +9,9 @@
 //! energies centred by fixed means, then a whitening projection), and OpenVINO runs every
 //! one of those operations in bf16, not only the products. The loss is the model's
 //! arithmetic, not the path: the same inputs rounded to bf16 and run in f32 give 0.9999999,
-//! and OpenVINO in f32 matches ONNX Runtime (mean patch cosine 1 − 1e-12). So the bar here is 0.99, and each
-//! test prints what it measured.
+//! and OpenVINO in f32 matches ONNX Runtime (mean patch cosine 1 − 1e-12). So the bar for
+//! the descriptor is 0.99; a small random ViT (`tools/make_vit_random.py`, built by the
+//! test) is held to 0.999. Each test prints what it measured.
 //!
 //! Tests that need OpenVINO find it the way the binary does; where it is missing they print
 //! a notice and pass, except under CI (`CI` set), where they fail.
@@ -171,6 +172,53 @@ fn bf16_embeddings_match_f32_on_the_coral_photos() {
         return;
     }
     bf16_against_f32("coral photos", &photos);
+}
+
+/// A random-weight ViT/14 (`tools/make_vit_random.py`) at 112 px, d = 64, 2 blocks: a
+/// transformer, where bf16 holds up as it does for DINOv2 (ViT-B/14 at 518 px measured
+/// 0.99999), unlike the descriptor's cancelling features.
+#[test]
+fn bf16_embeddings_of_a_small_vit_reach_0_999() {
+    let test = "bf16_embeddings_of_a_small_vit_reach_0_999";
+    if !have_onnxruntime(test) || !have_openvino(test) {
+        return;
+    }
+    let dir = tempdir();
+    let model = dir.path().join("vit.onnx");
+    let tool = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/make_vit_random.py");
+    let made = std::process::Command::new("python3")
+        .arg(&tool)
+        .args(["--out", s(&model), "--batch-dynamic", "--size", "112"])
+        .args([
+            "--dim", "64", "--depth", "2", "--heads", "4", "--mlp", "256",
+        ])
+        .output();
+    match made {
+        Ok(o) if o.status.success() => {}
+        other => {
+            let why = format!("{test}: {} did not run: {other:?}", tool.display());
+            if std::env::var_os("CI").is_some() {
+                panic!("{why}");
+            }
+            eprintln!("skipping {why}");
+            return;
+        }
+    }
+    let imgs = dir.path().join("imgs");
+    write_images(&imgs, 46, 6, 120, 100);
+    let (f32_store, bf16_store) = (dir.path().join("f32.st"), dir.path().join("bf16.st"));
+    ok(&embed(&model, &imgs, &f32_store, &["--size", "112"]));
+    ok(&embed(
+        &model,
+        &imgs,
+        &bf16_store,
+        &[&["--size", "112"][..], &BF16].concat(),
+    ));
+    let (mean, min) = patch_cosines(&f32_store, &bf16_store);
+    eprintln!(
+        "small ViT: OpenVINO bf16 against ONNX Runtime f32: mean patch cosine {mean:.6}, smallest {min:.6}"
+    );
+    assert!(mean >= 0.999, "mean patch cosine {mean}");
 }
 
 #[test]
