@@ -9,8 +9,8 @@
 //! energies centred by fixed means, then a whitening projection), and OpenVINO runs every
 //! one of those operations in bf16, not only the products. The loss is the model's
 //! arithmetic, not the path: the same inputs rounded to bf16 and run in f32 give 0.9999999,
-//! and OpenVINO in f32 matches ONNX Runtime (mean patch cosine 1 − 1e-12). So the bar for
-//! the descriptor is 0.99; a small random ViT (`tools/make_vit_random.py`, built by the
+//! and OpenVINO in f32 matches ONNX Runtime (mean patch cosine above 1 − 1e-11). So the bar
+//! for the descriptor is 0.99; a small random ViT (`tools/make_vit_random.py`, built by the
 //! test) is held to 0.999. Each test prints what it measured.
 //!
 //! Tests that need OpenVINO find it the way the binary does; where it is missing they print
