@@ -7,13 +7,15 @@ use reefscout::site::Grid;
 use std::path::Path;
 
 /// The targets, by name (the name of their corpus folder and binary).
-pub const TARGETS: [(&str, fn(&[u8])); 6] = [
+pub const TARGETS: [(&str, fn(&[u8])); 8] = [
     ("site_toml", site_toml),
     ("cameras_csv", cameras_csv),
     ("labels", labels),
     ("store", store),
     ("onnx_slice", onnx_slice),
     ("image", image),
+    ("clicks_json", clicks_json),
+    ("experiment_toml", experiment_toml),
 ];
 
 fn grid() -> Grid {
@@ -80,6 +82,32 @@ pub fn onnx_slice(data: &[u8]) {
 /// An image file's bytes through the embed decoder, with its limits.
 pub fn image(data: &[u8]) {
     let _ = reefscout::embed::preprocess::decode_bytes(Path::new("image"), data);
+}
+
+/// A clicks file against a site of three cameras whose images are 100×80 pixels, stored at
+/// 56 px in 14-px patches (16 patches an image).
+pub fn clicks_json(data: &[u8]) {
+    let images = ["a.jpg", "b.jpg", "c.png"];
+    if let Ok(c) = reefscout::experiment::clicks::parse_clicks(
+        Path::new("clicks.json"),
+        &String::from_utf8_lossy(data),
+        &images,
+        Path::new("cameras.csv"),
+        56,
+        14,
+        |_| Ok((100, 80)),
+    ) {
+        assert!(c.image < images.len() && !c.patches.is_empty());
+        assert!(c.patches.iter().all(|&q| q < 16));
+    }
+}
+
+/// An experiment file (`evaluate EXP.toml`), its relative paths resolved against `/exp`.
+pub fn experiment_toml(data: &[u8]) {
+    let _ = reefscout::experiment::evaluate::spec::ExperimentSpec::parse(
+        &String::from_utf8_lossy(data),
+        Path::new("/exp/experiment.toml"),
+    );
 }
 
 /// Runs `target` once on each file named on the command line (a crash reproduces this way).

@@ -23,19 +23,45 @@ struct ClicksFile {
 /// store's resize and centre crop onto patch indices (duplicates merged, order kept).
 pub fn read_clicks(path: &Path, site: &SiteDir, size: u32, patch: u32) -> Result<Clicks> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
-    let file: ClicksFile = serde_json::from_str(&text)
+    let images: Vec<&str> = site.cameras.iter().map(|c| c.image.as_str()).collect();
+    parse_clicks(
+        path,
+        &text,
+        &images,
+        &site.cameras_path,
+        size,
+        patch,
+        |name| {
+            let img = load_image(&site.image_dir.join(name))?;
+            Ok((img.width(), img.height()))
+        },
+    )
+}
+
+/// The pure part of [`read_clicks`] (what the fuzz target drives): `text` is the file at
+/// `path`, `images` the site's camera image names in order (from `cameras_path`), and
+/// `dims(name)` an image's size in pixels, asked only for pixel clicks.
+pub fn parse_clicks(
+    path: &Path,
+    text: &str,
+    images: &[&str],
+    cameras_path: &Path,
+    size: u32,
+    patch: u32,
+    dims: impl FnOnce(&str) -> Result<(u32, u32)>,
+) -> Result<Clicks> {
+    let file: ClicksFile = serde_json::from_str(text)
         .map_err(|e| Error::format(path, format!("not a clicks file: {e}")))?;
-    let image = site
-        .cameras
+    let image = images
         .iter()
-        .position(|c| c.image == file.image)
+        .position(|&c| c == file.image)
         .ok_or_else(|| {
             Error::format(
                 path,
                 format!(
                     "field image: {} is not a camera of {}",
                     file.image,
-                    site.cameras_path.display()
+                    cameras_path.display()
                 ),
             )
         })?;
@@ -48,11 +74,7 @@ pub fn read_clicks(path: &Path, site: &SiteDir, size: u32, patch: u32) -> Result
         }
         (None, Some(p)) => p,
         (Some(pixels), None) => {
-            let img_path = site.image_dir.join(&file.image);
-            let (w, h) = {
-                let img = load_image(&img_path)?;
-                (img.width(), img.height())
-            };
+            let (w, h) = dims(&file.image)?;
             let mut out = Vec::new();
             for (k, [x, y]) in pixels.into_iter().enumerate() {
                 let q = pixel_to_patch(w, h, size, patch, x.floor() + 0.5, y.floor() + 0.5)
@@ -73,7 +95,9 @@ pub fn read_clicks(path: &Path, site: &SiteDir, size: u32, patch: u32) -> Result
             out
         }
     };
-    let grid_patches = ((size / patch) * (size / patch)) as usize;
+    // Checked: the sizes come from a store's metadata, so a zero or huge one must not panic.
+    let side = size.checked_div(patch).unwrap_or(0) as usize;
+    let grid_patches = side.saturating_mul(side);
     if patches.is_empty() {
         return Err(Error::format(path, "field patches: no patch is selected"));
     }

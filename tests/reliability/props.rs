@@ -4,6 +4,8 @@
 
 use proptest::prelude::*;
 use reefscout::embed::onnx::slice_patch_tokens;
+use reefscout::experiment::clicks::parse_clicks;
+use reefscout::experiment::evaluate::spec::ExperimentSpec;
 use reefscout::report::csv::{curves_csv, HEADER};
 use reefscout::sim::curves::{RewardCurve, TIME_POINTS};
 use reefscout::site::manifest::{decode_labels, parse_cameras, parse_manifest};
@@ -70,6 +72,26 @@ proptest! {
     #[test]
     fn store_header_never_panics(bytes in mutated("store/tiny.safetensors")) {
         let _ = parse_store_header(Path::new("s.safetensors"), &bytes);
+    }
+
+    #[test]
+    fn clicks_json_never_panics(
+        bytes in prop_oneof![mutated("clicks_json/pixels.json"), mutated("clicks_json/patches.json")],
+    ) {
+        let images = ["a.jpg", "b.jpg", "c.png"];
+        let text = String::from_utf8_lossy(&bytes);
+        let p = Path::new("clicks.json");
+        if let Ok(c) = parse_clicks(p, &text, &images, Path::new("cameras.csv"), 56, 14, |_| Ok((100, 80))) {
+            prop_assert!(c.image < images.len() && !c.patches.is_empty());
+            prop_assert!(c.patches.iter().all(|&q| q < 16), "{:?}", c.patches);
+        }
+    }
+
+    #[test]
+    fn experiment_file_never_panics(
+        bytes in prop_oneof![mutated("experiment_toml/tiny.toml"), mutated("experiment_toml/full.toml")],
+    ) {
+        let _ = ExperimentSpec::parse(&String::from_utf8_lossy(&bytes), Path::new("/exp/experiment.toml"));
     }
 
     #[test]
