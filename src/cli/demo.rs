@@ -1,7 +1,7 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use crate::experiment::demo::{run_demo, write_outputs, DemoConfig, DEMO_DIM, DEMO_TRIALS};
+use crate::experiment::demo::{run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::curves::TABLE_TIMES;
@@ -9,7 +9,6 @@ use crate::sim::SimConfig;
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
-use anyhow::Context;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -134,7 +133,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         eprintln!("{notice}");
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let out = run_demo(&cfg, engine.as_ref(), show)?;
+    let out = run_into_folder(&cfg, engine.as_ref(), show, &mut |n| eprintln!("{n}"))?;
     if let Some(why) = out.imagery.get("skipped").and_then(|v| v.as_str()) {
         eprintln!("notice: skipping the rendered-imagery site: {why}");
     }
@@ -145,7 +144,6 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     {
         eprintln!("{notice}");
     }
-    write_outputs(&cfg, &out, &cfg.out).with_context(|| "writing the demo's outputs")?;
     println!(
         "{}",
         report::table::reward_table(&out.curves(), &TABLE_TIMES)

@@ -82,6 +82,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let cfg = args.to_config()?;
     let prepared = simulate::prepare(&cfg)?;
+    let folder = simulate::begin_outputs(&cfg, &prepared, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
@@ -104,7 +105,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     if let Some(notice) = run.short_sample_notice(cfg.sim.survey.context.k) {
         eprintln!("{notice}");
     }
-    simulate::write_outputs(&cfg, &prepared, &run, &engine.describe(), start)
+    simulate::write_outputs(&cfg, &prepared, &run, &engine.describe(), start, folder)
         .with_context(|| "writing the simulation's outputs")?;
     println!("{}", report::table::reward_table(&run.curves, &TABLE_TIMES));
     println!(

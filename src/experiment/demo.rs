@@ -3,7 +3,7 @@
 //! descriptor model and replayed, so images → embeddings → scores → decisions → rewards →
 //! reports run end to end.
 
-use super::outputs::write_run_outputs;
+use super::outputs::{begin_folder, write_run_outputs};
 use super::summary::{SourceSummary, Summary};
 use crate::score::ScoreEngine;
 use crate::sim::curves::RewardCurve;
@@ -206,6 +206,31 @@ fn run_imagery(
         thumbnail: loaded.thumbnail,
         summary,
     })
+}
+
+/// The whole demo into its output folder: the folder is checked and staged before any work,
+/// the run (the rendered site included) and its outputs go into the staged copy, and that
+/// replaces the folder whole at the end.
+pub fn run_into_folder(
+    cfg: &DemoConfig,
+    engine: &dyn ScoreEngine,
+    show_progress: bool,
+    notice: &mut dyn FnMut(String),
+) -> crate::Result<DemoOutput> {
+    let folder = begin_folder("--out", &cfg.out, &[], notice)?;
+    let staged = DemoConfig {
+        out: folder.path().to_path_buf(),
+        ..cfg.clone()
+    };
+    let mut out = run_demo(&staged, engine, show_progress)?;
+    // The summary names the rendered site where it will be, not where it was staged.
+    if let Some(dir) = out.imagery.get_mut("dir") {
+        let final_dir = cfg.out.join(IMAGERY_SITE).join("site");
+        *dir = serde_json::Value::String(final_dir.display().to_string());
+    }
+    write_outputs(cfg, &out, folder.path())?;
+    folder.commit()?;
+    Ok(out)
 }
 
 /// Writes every output file atomically; `summary.json` goes last, so its presence marks a

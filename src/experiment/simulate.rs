@@ -2,14 +2,15 @@
 //! camera's patches, its label raster the ground truth, and the outputs match the demo's.
 
 use super::clicks::read_clicks;
-use super::outputs::write_run_outputs;
+use super::outputs::{begin_folder, write_run_outputs};
 use super::source::{load_site, LoadedSite};
 use super::summary::{SiteSummary, SourceSummary, StoreSummary, Summary};
 use crate::score::{ScoreEngine, ScoreParams};
 use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use crate::util::atomic::write_atomic;
+use crate::util::folder::StagedFolder;
 use crate::Result;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// A validated `simulate`.
@@ -55,6 +56,36 @@ pub fn prepare(cfg: &SimulateConfig) -> Result<Prepared> {
     })
 }
 
+/// Every file `simulate` reads: the site's manifest, cameras, labels, images, thumbnail and
+/// store, and the clicks file.
+pub fn inputs<'a>(cfg: &'a SimulateConfig, prepared: &'a Prepared) -> Vec<&'a Path> {
+    let dir = &prepared.loaded.dir;
+    let mut v: Vec<&Path> = vec![
+        &dir.manifest_path,
+        &dir.cameras_path,
+        &dir.labels.path,
+        &dir.image_dir,
+        &dir.store_path,
+    ];
+    v.extend(dir.thumbnail.as_deref());
+    v.extend(cfg.exemplars.as_deref());
+    v
+}
+
+/// Checks the outputs against the inputs and takes the output folder (see
+/// [`begin_folder`]), before any work: `--out` and `--trajectories`.
+pub fn begin_outputs(
+    cfg: &SimulateConfig,
+    prepared: &Prepared,
+    notice: &mut dyn FnMut(String),
+) -> Result<StagedFolder> {
+    let inputs = inputs(cfg, prepared);
+    if let Some(path) = &cfg.trajectories {
+        crate::util::paths::check_file_output("--trajectories", path, &inputs)?;
+    }
+    begin_folder("--out", &cfg.out, &inputs, notice)
+}
+
 /// Runs every policy of `prepared` for its species.
 pub fn run(
     prepared: &Prepared,
@@ -73,18 +104,25 @@ pub fn run(
     )
 }
 
-/// Writes `curves.csv`, the figures and `summary.json` (last), and the trajectories file
-/// where one was asked for.
+/// Writes `curves.csv`, the figures and `summary.json` (last) into `folder`, and the
+/// trajectories file where one was asked for (into the folder if it lies there), then
+/// swaps the folder into place.
 pub fn write_outputs(
     cfg: &SimulateConfig,
     prepared: &Prepared,
     run: &SpeciesRun,
     engine: &str,
     started: Instant,
+    folder: StagedFolder,
 ) -> Result<()> {
     if let Some(path) = &cfg.trajectories {
+        let path = folder.place(path);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| crate::Error::io("create directory", parent, e))?;
+        }
         write_atomic(
-            path,
+            &path,
             crate::report::csv::trajectories_csv(&run.paths).as_bytes(),
         )?;
     }
@@ -111,7 +149,7 @@ pub fn write_outputs(
     };
     let runs = std::slice::from_ref(run);
     write_run_outputs(
-        &cfg.out,
+        folder.path(),
         runs,
         |_| prepared.loaded.thumbnail.as_ref(),
         |fits| {
@@ -124,5 +162,6 @@ pub fn write_outputs(
                 fits,
             )
         },
-    )
+    )?;
+    folder.commit()
 }

@@ -6,7 +6,10 @@
 //! writes and that hands its embeddings over as a `PatchStore`.
 
 pub mod file;
-pub mod lock;
+/// The store's lock is the one lock of every output: [`crate::util::lock`].
+pub mod lock {
+    pub use crate::util::lock::{lock_path, OutputLock};
+}
 
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};

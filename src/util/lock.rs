@@ -1,8 +1,10 @@
-//! A lock file that keeps two runs from writing the same output at once: `PATH.lock`, held
-//! with an exclusive advisory lock (`flock`) for as long as the writer runs, and naming the
-//! holder's pid. The kernel drops the lock when its holder dies, so a lock file left by a
-//! killed run is stale exactly when it can be locked again; it is then taken over, with a
-//! notice naming the dead pid.
+//! The one lock of every output (a store, a `simulate`/`demo` folder, an `evaluate` folder):
+//! a lock file, `PATH.lock` beside the output unless the caller names another, held with an
+//! advisory lock (`flock`) for as long as the writer runs, and naming the holder's pid. The
+//! kernel drops the lock when its holder dies, so a lock file left by a killed run is stale
+//! exactly when it can be locked again; it is then taken over, with a notice naming the dead
+//! pid. Shared holders (the shards of one `evaluate`) may run together; an exclusive holder
+//! excludes everyone.
 
 use crate::{Error, Result};
 use std::fs::{File, OpenOptions, TryLockError};
@@ -10,11 +12,21 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-/// A held lock; dropping it removes the lock file and releases the lock.
+/// A held lock; dropping an exclusive one removes the lock file and releases the lock.
 #[derive(Debug)]
 pub struct OutputLock {
     path: PathBuf,
     file: File,
+    mode: LockMode,
+}
+
+/// How a lock is held.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LockMode {
+    /// One holder; its pid is written in the lock file.
+    Exclusive,
+    /// Any number of holders together, none exclusive; the file names no pid.
+    Shared,
 }
 
 /// `PATH.lock`, the lock file of the output `path`.
@@ -29,7 +41,16 @@ impl OutputLock {
     /// file and its pid; a stale lock file (its holder gone) is replaced, and `notice`
     /// hears about it.
     pub fn acquire(output: &Path, notice: &mut dyn FnMut(String)) -> Result<Self> {
-        let path = lock_path(output);
+        Self::acquire_file(lock_path(output), output, LockMode::Exclusive, notice)
+    }
+
+    /// Takes the lock file `path` that guards `output` in `mode`, as [`Self::acquire`] does.
+    pub fn acquire_file(
+        path: PathBuf,
+        output: &Path,
+        mode: LockMode,
+        notice: &mut dyn FnMut(String),
+    ) -> Result<Self> {
         // A holder may remove the file between our open and our lock; then the lock we got
         // is on a file nobody else sees, so open again until the locked file is the one at
         // the path.
@@ -41,11 +62,15 @@ impl OutputLock {
                 .truncate(false)
                 .open(&path)
                 .map_err(|e| Error::io("open lock file", &path, e))?;
-            match file.try_lock() {
+            let tried = match mode {
+                LockMode::Exclusive => file.try_lock(),
+                LockMode::Shared => file.try_lock_shared(),
+            };
+            match tried {
                 Ok(()) => {}
                 Err(TryLockError::WouldBlock) => {
                     let holder = read_pid(&mut file)
-                        .map_or_else(|| "another process".to_string(), |p| format!("pid {p}"));
+                        .map_or_else(|| "other runs (shards)".to_string(), |p| format!("pid {p}"));
                     return Err(Error::format(
                         &path,
                         format!(
@@ -69,12 +94,18 @@ impl OutputLock {
                     path.display()
                 ));
             }
-            let mine = format!("{}\n", std::process::id());
-            file.set_len(0)
-                .and_then(|()| file.seek(SeekFrom::Start(0)))
-                .and_then(|_| file.write_all(mine.as_bytes()))
-                .map_err(|e| Error::io("write lock file", &path, e))?;
-            return Ok(Self { path, file });
+            // Shared holders leave the file empty: no one pid speaks for them all.
+            let mine = match mode {
+                LockMode::Exclusive => format!("{}\n", std::process::id()),
+                LockMode::Shared => String::new(),
+            };
+            if mode == LockMode::Exclusive || file.metadata().is_ok_and(|m| m.len() > 0) {
+                file.set_len(0)
+                    .and_then(|()| file.seek(SeekFrom::Start(0)))
+                    .and_then(|_| file.write_all(mine.as_bytes()))
+                    .map_err(|e| Error::io("write lock file", &path, e))?;
+            }
+            return Ok(Self { path, file, mode });
         }
         Err(Error::format(
             &path,
@@ -91,8 +122,10 @@ impl OutputLock {
 impl Drop for OutputLock {
     fn drop(&mut self) {
         // Remove first, then release: a waiter that opened the old file finds it unlinked
-        // and opens the path afresh.
-        let _ = std::fs::remove_file(&self.path);
+        // and opens the path afresh. A shared holder keeps the file: others may hold it.
+        if self.mode == LockMode::Exclusive {
+            let _ = std::fs::remove_file(&self.path);
+        }
         let _ = self.file.unlock();
     }
 }
@@ -128,6 +161,29 @@ mod tests {
         drop(a);
         assert!(!lock_path(&out).exists());
         let _b = OutputLock::acquire(&out, &mut |n| notes.push(n)).unwrap();
+        assert!(notes.is_empty(), "{notes:?}");
+    }
+
+    #[test]
+    fn shared_holders_run_together_and_exclude_an_exclusive_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("eval");
+        let file = dir.path().join("eval.lock");
+        let mut notes = Vec::new();
+        let shared = |notes: &mut Vec<String>| {
+            OutputLock::acquire_file(file.clone(), &out, LockMode::Shared, &mut |n| notes.push(n))
+        };
+        let a = shared(&mut notes).unwrap();
+        let b = shared(&mut notes).unwrap();
+        let e = OutputLock::acquire(&out, &mut |n| notes.push(n))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("eval.lock") && e.contains("other runs"), "{e}");
+        drop((a, b));
+        let x = OutputLock::acquire(&out, &mut |n| notes.push(n)).unwrap();
+        let e = shared(&mut notes).unwrap_err().to_string();
+        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
+        drop(x);
         assert!(notes.is_empty(), "{notes:?}");
     }
 

@@ -1,7 +1,11 @@
-//! Utilities every stage shares and none owns: the atomic file writer, seed derivation and
-//! the sha256 helper. Everything here sits upstream of every other module.
+//! Utilities every stage shares and none owns: the atomic file and folder writers, the
+//! output lock, the checks that keep an output off the inputs, seed derivation and the
+//! sha256 helper. Everything here sits upstream of every other module.
 
 pub mod atomic;
 pub mod dylib;
+pub mod folder;
 pub mod hash;
+pub mod lock;
+pub mod paths;
 pub mod seeds;
