@@ -1,7 +1,7 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use crate::experiment::demo::{run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
+use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::curves::TABLE_TIMES;
@@ -128,12 +128,13 @@ impl DemoArgs {
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let cfg = args.to_config()?;
+    let folder = demo::begin(&cfg, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let out = run_into_folder(&cfg, engine.as_ref(), show, &mut |n| eprintln!("{n}"))?;
+    let out = run_into_folder(&cfg, folder, engine.as_ref(), show)?;
     if let Some(why) = out.imagery.get("skipped").and_then(|v| v.as_str()) {
         eprintln!("notice: skipping the rendered-imagery site: {why}");
     }

@@ -105,8 +105,11 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    let mut notice = |n: String| eprintln!("{n}");
     if args.slurm {
         let units = ev::units::enumerate(&spec)?;
+        ev::state::check_out(out, &spec)?;
+        let _locks = ev::state::lock_out(out, None, &mut notice)?;
         ev::state::prepare_out(out, &spec, &text)?;
         let binary =
             std::env::current_exe().map_err(|e| Error::io("locate", "reefscout binary", e))?;
@@ -139,7 +142,10 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         None => <BackendChoice as clap::ValueEnum>::from_str(&spec.backend, true)
             .map_err(|e| Error::config("backend", &spec.backend, e))?,
     };
-    // Refuse a folder of another experiment before the engine says anything.
+    // Refuse a folder of another experiment, or over an input, or locked, before the engine
+    // says anything. A whole run keeps the lock through its report.
+    ev::state::check_out(out, &spec)?;
+    let _locks = ev::state::lock_out(out, shard, &mut notice)?;
     ev::state::prepare_out(out, &spec, &text)?;
     let (engine, notice) = make_engine(choice)?;
     if let Some(n) = notice {
@@ -194,13 +200,18 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         ))
     );
     if shard.is_none() {
-        report(out)?;
+        print_report(ev::merge::report(out)?, out);
     }
     Ok(())
 }
 
 fn report(dir: &std::path::Path) -> anyhow::Result<()> {
-    let r = ev::merge::report(dir)?;
+    let r = ev::report(dir, &mut |n| eprintln!("{n}"))?;
+    print_report(r, dir);
+    Ok(())
+}
+
+fn print_report(r: ev::merge::ReportOutcome, dir: &std::path::Path) {
     if r.missing.is_empty() {
         println!("report: {} units merged into {}", r.complete, dir.display());
     } else {
@@ -212,5 +223,4 @@ fn report(dir: &std::path::Path) -> anyhow::Result<()> {
             r.missing.join(", ")
         );
     }
-    Ok(())
 }

@@ -36,6 +36,7 @@ pub struct ScoreArgs {
 }
 
 pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
+    crate::util::paths::check_file_output("--out", &args.out, &[&args.patches, &args.exemplars])?;
     let inputs = load_inputs(&ScoreRequest {
         patches: args.patches.clone(),
         exemplars: args.exemplars.clone(),

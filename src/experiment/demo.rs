@@ -11,6 +11,7 @@ use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use crate::survey::scorer::Thresholds;
 use crate::util::atomic::write_atomic;
+use crate::util::folder::StagedFolder;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -208,16 +209,20 @@ fn run_imagery(
     })
 }
 
-/// The whole demo into its output folder: the folder is checked and staged before any work,
-/// the run (the rendered site included) and its outputs go into the staged copy, and that
-/// replaces the folder whole at the end.
+/// Checks, locks and stages the demo's output folder, before any work (see
+/// [`begin_folder`]); the demo has no inputs but its flags.
+pub fn begin(cfg: &DemoConfig, notice: &mut dyn FnMut(String)) -> crate::Result<StagedFolder> {
+    begin_folder("--out", &cfg.out, &[], notice)
+}
+
+/// The whole demo into its output folder, staged by [`begin`]: the run (the rendered site
+/// included) and its outputs go into the staged copy, which then replaces the folder whole.
 pub fn run_into_folder(
     cfg: &DemoConfig,
+    folder: StagedFolder,
     engine: &dyn ScoreEngine,
     show_progress: bool,
-    notice: &mut dyn FnMut(String),
 ) -> crate::Result<DemoOutput> {
-    let folder = begin_folder("--out", &cfg.out, &[], notice)?;
     let staged = DemoConfig {
         out: folder.path().to_path_buf(),
         ..cfg.clone()

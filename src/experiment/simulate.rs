@@ -81,7 +81,13 @@ pub fn begin_outputs(
 ) -> Result<StagedFolder> {
     let inputs = inputs(cfg, prepared);
     if let Some(path) = &cfg.trajectories {
-        crate::util::paths::check_file_output("--trajectories", path, &inputs)?;
+        use crate::util::paths::{check_file_output, check_file_target, resolve};
+        // Inside the output folder it is written with the folder, which the run creates.
+        if resolve(path).starts_with(resolve(&cfg.out)) {
+            check_file_target("--trajectories", path, &inputs)?;
+        } else {
+            check_file_output("--trajectories", path, &inputs)?;
+        }
     }
     begin_folder("--out", &cfg.out, &inputs, notice)
 }

@@ -50,6 +50,8 @@ fn kind(meta: &std::fs::Metadata) -> &'static str {
         "a block device"
     } else if t.is_socket() {
         "a socket"
+    } else if t.is_file() {
+        "a file"
     } else {
         "not a regular file"
     }
@@ -58,19 +60,8 @@ fn kind(meta: &std::fs::Metadata) -> &'static str {
 /// Refuses the file output `out` (given as `flag`) before any work: it exists and is not a
 /// regular file; it is one of `inputs`; or its folder is missing or cannot be written.
 pub fn check_file_output(flag: &str, out: &Path, inputs: &[&Path]) -> Result<()> {
+    check_file_target(flag, out, inputs)?;
     let refuse = |why: String| Error::config(flag, out.display(), why);
-    if let Ok(meta) = std::fs::metadata(out) {
-        if !meta.is_file() {
-            return Err(refuse(format!("is {}; name a file", kind(&meta))));
-        }
-    }
-    let real = resolve(out);
-    if let Some(input) = inputs.iter().find(|i| resolve(i) == real) {
-        return Err(refuse(format!(
-            "is the input {}; writing it would destroy it",
-            input.display()
-        )));
-    }
     let parent = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -82,6 +73,25 @@ pub fn check_file_output(flag: &str, out: &Path, inputs: &[&Path]) -> Result<()>
         )));
     }
     probe_writable(parent).map_err(|e| refuse(format!("its folder cannot be written ({e})")))
+}
+
+/// The part of [`check_file_output`] that needs no folder yet (for a file that goes into an
+/// output folder the run creates): `out` exists and is not a regular file, or is an input.
+pub fn check_file_target(flag: &str, out: &Path, inputs: &[&Path]) -> Result<()> {
+    let refuse = |why: String| Error::config(flag, out.display(), why);
+    if let Ok(meta) = std::fs::metadata(out) {
+        if !meta.is_file() {
+            return Err(refuse(format!("is {}; name a file", kind(&meta))));
+        }
+    }
+    let real = resolve(out);
+    match inputs.iter().find(|i| resolve(i) == real) {
+        Some(input) => Err(refuse(format!(
+            "is the input {}; writing it would destroy it",
+            input.display()
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Refuses the output folder `out` (given as `flag`) before any work: it exists and is not a
@@ -114,6 +124,43 @@ pub fn check_folder_output(flag: &str, out: &Path, inputs: &[&Path]) -> Result<(
         return Err(refuse(format!("{} is not a folder", base.display())));
     }
     probe_writable(base).map_err(|e| refuse(format!("cannot be written ({e})")))
+}
+
+/// Refuses the output folder `out` (given as `flag`) of a command that adds files to a folder
+/// that may hold other things (`evaluate`): it exists and is not a directory; it is one of
+/// `inputs`; an input lies at or under a path `writes(relative path)` says the command writes;
+/// or it cannot be created or written.
+pub fn check_folder_writes(
+    flag: &str,
+    out: &Path,
+    inputs: &[&Path],
+    writes: &dyn Fn(&Path) -> bool,
+) -> Result<()> {
+    let refuse = |why: String| Error::config(flag, out.display(), why);
+    let real = resolve(out);
+    for input in inputs {
+        let r = resolve(input);
+        if r == real {
+            return Err(refuse(format!(
+                "is the input {}; writing it would destroy it",
+                input.display()
+            )));
+        }
+        let Ok(rel) = r.strip_prefix(&real) else {
+            continue;
+        };
+        let hit = rel
+            .ancestors()
+            .filter(|a| !a.as_os_str().is_empty())
+            .any(writes);
+        if hit {
+            return Err(refuse(format!(
+                "would write over the input {}",
+                input.display()
+            )));
+        }
+    }
+    check_folder_output(flag, out, &[])
 }
 
 /// Creates and removes a probe file in `dir`: the one sure test that it can be written.
@@ -166,6 +213,13 @@ mod tests {
         let e = check_folder_output("--out", &input, &[]).unwrap_err();
         assert!(e.to_string().contains("name a folder"), "{e}");
         check_folder_output("--out", &d.join("new/deeper"), &[&input]).unwrap();
+        let units = |p: &Path| p == Path::new("units") || p == Path::new("results.csv");
+        check_folder_writes("--out", d, &[&input], &units).unwrap();
+        std::fs::create_dir_all(d.join("units/x")).unwrap();
+        let e = check_folder_writes("--out", d, &[&d.join("units/x")], &units).unwrap_err();
+        assert!(e.to_string().contains("would write over the input"), "{e}");
+        let e = check_folder_writes("--out", &d.join("site"), &[&d.join("site")], &units);
+        assert!(e.unwrap_err().to_string().contains("is the input"));
         check_file_output("--out", &d.join("site/other.csv"), &[&input]).unwrap();
     }
 }

@@ -4,6 +4,7 @@
 //! `props` runs the parsers the fuzz targets cover on random input, briefly.
 
 mod embed;
+mod outputs;
 mod props;
 mod readers;
 

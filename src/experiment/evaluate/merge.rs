@@ -1,13 +1,14 @@
 //! The merge: every complete unit of the recorded experiment into `results.csv` (sorted, so
 //! byte-identical whatever the sharding or finish order), `summary.json`, the figures and
-//! `report.md`, saying which units are missing.
+//! `report.md`, saying which units are missing. The report's files are written into a
+//! hidden folder and published as one set, so a kill leaves the old report or the new one.
 
 use super::state::{self, UnitRecord};
 use super::units::Unit;
 use super::{findings, units};
 use crate::sim::curves::TIME_POINTS;
 use crate::util::atomic::write_atomic;
-use crate::Result;
+use crate::{Error, Result};
 use std::fmt::Write;
 use std::path::Path;
 
@@ -68,6 +69,7 @@ pub struct ReportOutcome {
 }
 
 /// Merges the complete units of the experiment recorded in `out` and writes the report.
+/// Call it holding the folder's lock alone ([`state::lock_out`] with no shard).
 pub fn report(out: &Path) -> Result<ReportOutcome> {
     let spec = state::recorded_experiment(out)?;
     let all: Vec<Unit> = units::enumerate(&spec)?;
@@ -81,22 +83,55 @@ pub fn report(out: &Path) -> Result<ReportOutcome> {
         }
     }
     sort_records(&mut records);
-    write_atomic(&out.join("results.csv"), results_csv(&records).as_bytes())?;
-    let figures = crate::report::grid::write_evaluation_figures(out, &records)?;
-    let found = findings::check(&records);
-    let summary = summary_json(&spec, &records, &missing, &found);
+    let staged = out.join(format!(
+        ".{}-{}-{}",
+        state::REPORT_SET,
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
+    ));
+    std::fs::create_dir(&staged).map_err(|e| Error::io("create directory", &staged, e))?;
+    let written = write_report(&spec, &records, &missing, &staged);
+    let published = written.and_then(|()| {
+        let mut names: Vec<String> = std::fs::read_dir(&staged)
+            .map_err(|e| Error::io("list", &staged, e))?
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| !n.starts_with('.'))
+            .collect();
+        names.sort();
+        crate::util::folder::publish_set(out, state::REPORT_SET, &staged, &names)
+    });
+    if let Err(e) = published {
+        let _ = std::fs::remove_dir_all(&staged);
+        return Err(e);
+    }
+    Ok(ReportOutcome {
+        complete: records.len(),
+        missing,
+    })
+}
+
+/// Writes the report's files into `dir`.
+fn write_report(
+    spec: &super::spec::ExperimentSpec,
+    records: &[UnitRecord],
+    missing: &[String],
+    out: &Path,
+) -> Result<()> {
+    write_atomic(&out.join("results.csv"), results_csv(records).as_bytes())?;
+    let figures = crate::report::grid::write_evaluation_figures(out, records)?;
+    let found = findings::check(records);
+    let summary = summary_json(spec, records, missing, &found);
     write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary)
             .expect("JSON of plain values")
             .as_bytes(),
     )?;
-    let md = findings::report_md(&spec, &records, &missing, &found, &figures);
-    write_atomic(&out.join("report.md"), md.as_bytes())?;
-    Ok(ReportOutcome {
-        complete: records.len(),
-        missing,
-    })
+    let md = findings::report_md(spec, records, missing, &found, &figures);
+    write_atomic(&out.join("report.md"), md.as_bytes())
 }
 
 fn summary_json(

@@ -88,6 +88,17 @@ pub fn run(
     Ok(outcome)
 }
 
+/// `evaluate report DIR`: takes the folder's lock alone, then merges (see [`merge::report`]).
+pub fn report(out: &Path, notice: &mut dyn FnMut(String)) -> Result<merge::ReportOutcome> {
+    // A folder that is not there has no record to merge: say so without creating it.
+    let _locks = if out.is_dir() {
+        Some(state::lock_out(out, None, notice)?)
+    } else {
+        None
+    };
+    merge::report(out)
+}
+
 /// Progress events of [`run`].
 #[derive(Debug, Clone)]
 pub enum Progress {

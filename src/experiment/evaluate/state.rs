@@ -3,12 +3,19 @@
 //! `unit.json` holds everything the report needs. A unit folder is filled under a temporary
 //! name and renamed into place, so its presence marks a complete unit whatever moment a run
 //! was killed at, and a rerun redoes only the units that are missing.
+//!
+//! It also guards the folder: before any work the folder is checked against the
+//! experiment's inputs and locked (shards share the folder's lock, each holding its own
+//! shard's; a whole run, the report and `--slurm` hold it alone), and a run holding it
+//! alone removes the unit folders killed runs left half-written.
 
+use super::shard::Shard;
 use super::spec::ExperimentSpec;
 use super::units::Unit;
 use crate::sim::curves::RewardCurve;
 use crate::sim::SpeciesRun;
 use crate::util::atomic::write_atomic;
+use crate::util::lock::{LockMode, OutputLock};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -35,6 +42,106 @@ struct Recorded {
 fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;
     format!("{:x}", sha2::Sha256::digest(bytes))
+}
+
+/// The folder's lock file.
+pub const LOCK: &str = ".lock";
+/// The report's current file set, a symlink to its hidden folder (see
+/// [`crate::util::folder::publish_set`]).
+pub const REPORT_SET: &str = "report";
+
+/// Every file the experiment reads: the experiment file, each site directory and each
+/// clicks file.
+pub fn inputs(spec: &ExperimentSpec) -> Vec<&Path> {
+    let mut v = vec![spec.path.as_path()];
+    for site in &spec.sites {
+        if let super::spec::SiteSource::Dir { dir } = &site.source {
+            v.push(dir);
+        }
+        v.extend(site.clicks.values().flatten().map(PathBuf::as_path));
+    }
+    v
+}
+
+/// Whether `evaluate` writes at `rel` inside its folder (the recorded copy of the
+/// experiment excepted: it is only written when missing, with the same text).
+fn written(rel: &Path) -> bool {
+    let name = rel.to_string_lossy();
+    [
+        UNITS,
+        EXPERIMENT_JSON,
+        "results.csv",
+        "summary.json",
+        "report.md",
+        "evaluate.sbatch",
+        "report.sbatch",
+        LOCK,
+    ]
+    .contains(&name.as_ref())
+        || name.starts_with(&format!(".{REPORT_SET}"))
+        || (rel.components().count() == 1 && name.ends_with(".png"))
+}
+
+/// Refuses `--out` before any work: not a folder, the experiment's input, over an input,
+/// or not writable (see [`crate::util::paths::check_folder_writes`]).
+pub fn check_out(out: &Path, spec: &ExperimentSpec) -> Result<()> {
+    crate::util::paths::check_folder_writes("--out", out, &inputs(spec), &written)
+}
+
+/// The locks a run holds on `out` (created if missing): a shard shares the folder's lock
+/// and holds its own shard's alone; `None` (a whole run, the report, `--slurm`) holds the
+/// folder's alone, and then removes what killed runs left in `units/`. A second holder is
+/// refused naming the lock file.
+pub fn lock_out(
+    out: &Path,
+    shard: Option<Shard>,
+    notice: &mut dyn FnMut(String),
+) -> Result<Vec<OutputLock>> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io("create directory", out, e))?;
+    let mode = if shard.is_some() {
+        LockMode::Shared
+    } else {
+        LockMode::Exclusive
+    };
+    let mut locks = vec![OutputLock::acquire_file(out.join(LOCK), out, mode, notice)?];
+    match shard {
+        Some(s) => {
+            let name = format!(".shard-{}-of-{}.lock", s.index, s.count);
+            let what = out.join(format!("shard {}/{}", s.index, s.count));
+            locks.push(OutputLock::acquire_file(
+                out.join(name),
+                &what,
+                LockMode::Exclusive,
+                notice,
+            )?);
+        }
+        None => remove_leftovers(out, notice)?,
+    }
+    Ok(locks)
+}
+
+/// Removes the half-written unit folders (`units/.tmp-*`) of killed runs; only a holder of
+/// the folder's lock alone may, since a running shard's are there too.
+fn remove_leftovers(out: &Path, notice: &mut dyn FnMut(String)) -> Result<()> {
+    let units = out.join(UNITS);
+    let Ok(entries) = std::fs::read_dir(&units) else {
+        return Ok(());
+    };
+    let mut n = 0;
+    for e in entries.flatten() {
+        if e.file_name().to_string_lossy().starts_with(".tmp-") {
+            std::fs::remove_dir_all(e.path()).map_err(|err| Error::io("remove", e.path(), err))?;
+            n += 1;
+        }
+    }
+    if n > 0 {
+        notice(format!(
+            "{}: removed {n} unfinished unit folder{} of a killed run",
+            units.display(),
+            if n == 1 { "" } else { "s" }
+        ));
+    }
+    Ok(())
 }
 
 /// Creates `out` (and `out/units`) and records the experiment there, or checks that `out`

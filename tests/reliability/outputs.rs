@@ -1,0 +1,575 @@
+//! The output folders of `simulate`, `demo`, `evaluate` and the file of `score`: an output
+//! over an input (any spelling or symlink), of the wrong kind or in a folder that cannot be
+//! written is refused before any work; a second writer is refused naming the lock and a
+//! stale lock is replaced; and kills at random moments leave each output complete, old or
+//! absent, never mixed, with the killed run's leftovers removed by the next run.
+//!
+//! The site is a hand-made 6×6-cell directory with a store of seeded vectors (3×3 patches,
+//! d = 8), so a `simulate` takes a fraction of a second and needs no ONNX Runtime.
+
+use super::{assert_ok, assert_refused, s, snapshot};
+use crate::common::{normal, reefscout, rng, tempdir};
+use crate::evaluate::write_exp;
+use rand::Rng;
+use reefscout::store::file::{PartialStore, StoreDtype, StoreJob, StoreMeta};
+use reefscout::store::lock::{lock_path, OutputLock};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+const SITE_TOML: &str = r#"name = "small"
+[grid]
+origin = [0.0, 0.0]
+cell_size = 1.0
+cols = 6
+rows = 6
+[images]
+cameras = "cameras.csv"
+dir = "images"
+[ground_truth]
+labels = "labels.png"
+[ground_truth.species]
+gorgonia = 1
+[ground_truth.habitats]
+sand = 10
+"#;
+
+/// Writes the small site into `dir`: a camera over each cell, gorgonia under the four
+/// centre cells and one corner, and a store whose gorgonia patches lean one way.
+fn small_site(dir: &Path) {
+    std::fs::create_dir_all(dir.join("images")).unwrap();
+    std::fs::write(dir.join("site.toml"), SITE_TOML).unwrap();
+    let mut cameras = String::from("image,x,y,footprint_m\n");
+    let mut names = Vec::new();
+    for r in 0..6 {
+        for c in 0..6 {
+            let name = format!("img_{r}_{c}.jpg");
+            cameras.push_str(&format!(
+                "{name},{},{},1.0\n",
+                c as f64 + 0.5,
+                5.5 - r as f64
+            ));
+            std::fs::write(dir.join("images").join(&name), b"").unwrap();
+            names.push(name);
+        }
+    }
+    std::fs::write(dir.join("cameras.csv"), cameras).unwrap();
+    // 12×12 px, 2 px a cell, row-major from the north-west corner.
+    let target = |x: usize, y: usize| (4..8).contains(&x) && (4..8).contains(&y) || x + y < 2;
+    let px: Vec<u8> = (0..144)
+        .map(|i| if target(i % 12, i / 12) { 1 } else { 10 })
+        .collect();
+    image::GrayImage::from_raw(12, 12, px)
+        .unwrap()
+        .save(dir.join("labels.png"))
+        .unwrap();
+    let (side, dim) = (3usize, 8usize);
+    let meta = StoreMeta {
+        job: StoreJob {
+            model: "m.onnx".into(),
+            model_sha256: "0".repeat(64),
+            size: 42,
+            patch_size: 14,
+            images: names.clone(),
+            dtype: StoreDtype::F32,
+        },
+        grid_side: side,
+        dim,
+        cls: false,
+        registers: 0,
+    };
+    let mut r = rng(131);
+    let mut values = Vec::new();
+    for (i, _) in names.iter().enumerate() {
+        let (row, col) = (i / 6, i % 6);
+        for p in 0..side * side {
+            let mut v = normal(&mut r, dim);
+            // The patch's pixel in the label raster (2 px a cell, 3 patches a side).
+            let (x, y) = (col * 2 + (p % side) * 2 / 3, row * 2 + (p / side) * 2 / 3);
+            if target(x, y) {
+                v[0] += 4.0;
+            }
+            values.extend(v);
+        }
+    }
+    let mut store = PartialStore::create(&dir.join("embeddings.safetensors"), meta).unwrap();
+    store.append(&values).unwrap();
+    store.finish().unwrap();
+}
+
+fn simulate(site: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "simulate",
+        "--site",
+        s(site),
+        "--species",
+        "gorgonia",
+        "--out",
+        s(out),
+        "--trials",
+        "3",
+        "--k",
+        "4",
+        "--capacity",
+        "8",
+        "--backend",
+        "cpu",
+    ];
+    args.extend_from_slice(extra);
+    reefscout(&args)
+}
+
+/// The names under `dir` (not recursive), sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before_any_work() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    std::os::unix::fs::symlink(&site, tmp.path().join("link")).unwrap();
+    let fifo = tmp.path().join("fifo");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let file = tmp.path().join("a_file");
+    std::fs::write(&file, b"keep").unwrap();
+    let out = tmp.path().join("out");
+    let traj = |p: &Path| vec!["--trajectories".to_string(), s(p).to_string()];
+    let cases: Vec<(PathBuf, Vec<String>, Vec<&str>)> = vec![
+        // The site folder itself, through a symlink, and its images folder.
+        (
+            tmp.path().join("link"),
+            vec![],
+            vec!["--out", "holds the input"],
+        ),
+        (site.join("images"), vec![], vec!["--out", "is the input"]),
+        (
+            file.clone(),
+            vec![],
+            vec!["--out", "is a file; name a folder"],
+        ),
+        (
+            fifo.clone(),
+            vec![],
+            vec!["--out", "is a FIFO; name a folder"],
+        ),
+        (
+            PathBuf::from("/proc/reefscout-out"),
+            vec![],
+            vec!["--out", "cannot be written"],
+        ),
+        (
+            out.clone(),
+            traj(&tmp.path().join("link/./images/../cameras.csv")),
+            vec!["--trajectories", "is the input"],
+        ),
+        (
+            out.clone(),
+            traj(&site.join("embeddings.safetensors")),
+            vec!["is the input"],
+        ),
+        (
+            out.clone(),
+            traj(&tmp.path().join("link")),
+            vec!["is a directory; name a file"],
+        ),
+        (
+            out.clone(),
+            traj(&tmp.path().join("none/t.csv")),
+            vec!["does not exist"],
+        ),
+    ];
+    for (o, extra, fragments) in &cases {
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        let t0 = std::time::Instant::now();
+        assert_refused(&simulate(&site, o, &extra), fragments);
+        assert!(t0.elapsed().as_secs() < 5, "{o:?}: refused only after work");
+        assert!(!out.exists(), "{o:?}: wrote {out:?}");
+        assert_eq!(snapshot(&site), inputs, "{o:?}: an input changed");
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+
+    // score: its --out over the patches (by another spelling) or a FIFO.
+    let patches = site.join("embeddings.safetensors");
+    for (o, fragment) in [
+        (
+            tmp.path().join("link/embeddings.safetensors"),
+            "is the input",
+        ),
+        (fifo.clone(), "is a FIFO; name a file"),
+        (site.clone(), "is a directory; name a file"),
+    ] {
+        let r = reefscout(&[
+            "score",
+            "--patches",
+            s(&patches),
+            "--exemplars",
+            s(&patches),
+            "--out",
+            s(&o),
+        ]);
+        assert_refused(&r, &["--out", fragment]);
+        assert_eq!(snapshot(&site), inputs);
+    }
+}
+
+#[test]
+fn evaluate_refuses_an_output_over_an_input_or_of_the_wrong_kind_before_any_work() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    let exp_text = "name = \"e\"\ntrials = 2\nbackend = \"cpu\"\n[[site]]\nname = \"s\"\n\
+                    dir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n";
+    let exp = write_exp(tmp.path(), exp_text);
+    let file = tmp.path().join("a_file");
+    std::fs::write(&file, b"keep").unwrap();
+    // The experiment file where the report's summary goes.
+    let over = tmp.path().join("over");
+    std::fs::create_dir(&over).unwrap();
+    let exp2 = write_exp(&over, &exp_text.replace("\"site\"", "\"../site\""));
+    std::fs::rename(&exp2, over.join("summary.json")).unwrap();
+    for (e, o, fragment) in [
+        (exp.clone(), site.clone(), "is the input"),
+        (exp.clone(), file.clone(), "name a folder"),
+        (
+            exp.clone(),
+            PathBuf::from("/proc/reefscout-eval"),
+            "cannot be written",
+        ),
+        (
+            over.join("summary.json"),
+            over.clone(),
+            "would write over the input",
+        ),
+    ] {
+        assert_refused(
+            &reefscout(&["evaluate", s(&e), "--out", s(&o)]),
+            &["--out", fragment],
+        );
+        assert_eq!(snapshot(&site), inputs);
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+    assert_eq!(names(&over), ["summary.json"]);
+}
+
+#[test]
+fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lock_is_replaced() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let out = tmp.path().join("out");
+    assert_ok(&simulate(&site, &out, &[]));
+    let before = snapshot(&out);
+
+    // This process holds the folder's lock, as a running simulate or demo would.
+    let held = OutputLock::acquire(&out, &mut |n| panic!("{n}")).unwrap();
+    let pid = std::process::id().to_string();
+    for r in [
+        simulate(&site, &out, &[]),
+        reefscout(&["demo", "--out", s(&out), "--no-imagery", "--trials", "1"]),
+    ] {
+        assert_refused(&r, &["out.lock", &format!("locked by pid {pid}")]);
+        assert_eq!(snapshot(&out), before);
+    }
+    drop(held);
+
+    // A lock left by a process that is gone is replaced, with a notice.
+    let mut dead = std::process::Command::new("true").spawn().unwrap();
+    let dead_pid = dead.id();
+    dead.wait().unwrap();
+    std::fs::write(lock_path(&out), format!("{dead_pid}\n")).unwrap();
+    let notices = assert_ok(&simulate(&site, &out, &[]));
+    assert!(
+        notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),
+        "{notices}"
+    );
+    assert!(!lock_path(&out).exists());
+    assert_eq!(names(tmp.path()), ["out", "site"]);
+
+    // evaluate: a whole run holds its folder alone, a shard shares it but holds its own.
+    let exp = write_exp(tmp.path(), crate::evaluate::TINY);
+    let ev = tmp.path().join("ev");
+    std::fs::create_dir(&ev).unwrap();
+    let run = |extra: &[&str]| {
+        let mut a = vec!["evaluate", s(&exp), "--out", s(&ev)];
+        a.extend_from_slice(extra);
+        reefscout(&a)
+    };
+    let held = OutputLock::acquire_file(
+        ev.join(".lock"),
+        &ev,
+        reefscout::util::lock::LockMode::Exclusive,
+        &mut |n| panic!("{n}"),
+    )
+    .unwrap();
+    assert_refused(&run(&[]), &[".lock", &format!("locked by pid {pid}")]);
+    assert_refused(&run(&["--shard", "0/2"]), &[".lock", "locked by pid"]);
+    assert_refused(&reefscout(&["evaluate", "report", s(&ev)]), &[".lock"]);
+    drop(held);
+    let shard = OutputLock::acquire_file(
+        ev.join(".shard-0-of-6.lock"),
+        &ev,
+        reefscout::util::lock::LockMode::Exclusive,
+        &mut |n| panic!("{n}"),
+    )
+    .unwrap();
+    assert_refused(
+        &run(&["--shard", "0/6"]),
+        &[".shard-0-of-6.lock", "locked by pid"],
+    );
+    assert!(!ev.join("units").exists() || names(&ev.join("units")).is_empty());
+    // Another shard runs beside the held one.
+    assert_ok(&run(&["--shard", "1/6"]));
+    assert_eq!(names(&ev.join("units")).len(), 2);
+    drop(shard);
+}
+
+/// A `simulate` folder's files, with `summary.json` (which holds the wall time) reduced
+/// to its keys.
+fn comparable(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut m = BTreeMap::new();
+    for (p, bytes) in snapshot(dir) {
+        let rel = p.strip_prefix(dir).unwrap().to_path_buf();
+        let bytes = if rel == Path::new("summary.json") {
+            let v: serde_json::Value = serde_json::from_slice(&bytes).expect("a whole summary");
+            let keys: Vec<&String> = v.as_object().unwrap().keys().collect();
+            format!("{keys:?}").into_bytes()
+        } else {
+            bytes
+        };
+        m.insert(rel, bytes);
+    }
+    m
+}
+
+/// Kills `args` at `kills` seeded random moments within the time of a whole run
+/// (`full_ms`), calling `check()` after each.
+fn kill_at_random(args: &[String], full_ms: u64, seed: u64, kills: usize, mut check: impl FnMut()) {
+    let mut r = rng(seed);
+    for _ in 0..kills {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+            .args(args)
+            .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(r.random_range(0..full_ms)));
+        let _ = child.kill(); // SIGKILL, or nothing if it already finished
+        child.wait().unwrap();
+        check();
+    }
+}
+
+#[test]
+fn simulate_killed_at_random_moments_leaves_the_folder_complete_old_or_new() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "simulate",
+            "--site",
+            s(&site),
+            "--species",
+            "gorgonia",
+            "--out",
+            s(out),
+            "--trials",
+            "12",
+            "--k",
+            "4",
+            "--capacity",
+            "8",
+            "--backend",
+            "cpu",
+            "--trajectories",
+            &format!("{}/paths.csv", s(out)),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let full = tmp.path().join("full");
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+        .args(args(&full))
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    let full_ms = t0.elapsed().as_millis().max(50) as u64;
+    let want = comparable(&full);
+    assert!(
+        want.contains_key(Path::new("paths.csv")),
+        "{:?}",
+        want.keys()
+    );
+
+    // An old complete folder of another run sits at the output first.
+    let out = tmp.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("curves.csv"), b"old curves").unwrap();
+    std::fs::write(out.join("summary.json"), b"{\"old\": true}").unwrap();
+    let old = comparable(&out);
+    let mut staged = 0;
+    let staging = |dir: &Path| {
+        names(dir)
+            .into_iter()
+            .filter(|n| n.starts_with(".out."))
+            .count()
+    };
+    kill_at_random(&args(&out), full_ms, 132, 10, || {
+        let now = comparable(&out);
+        assert!(
+            now == old || now == want,
+            "after a kill the folder is neither old nor new: {:?}",
+            now.keys()
+        );
+        staged += staging(tmp.path());
+    });
+    assert!(
+        staged >= 1,
+        "no kill landed while the folder was being written"
+    );
+    // The next run removes what the killed ones left, and finishes the folder.
+    let left = staging(tmp.path()) > 0;
+    let notices = assert_ok(
+        &std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+            .args(args(&out))
+            .output()
+            .unwrap(),
+    );
+    assert!(
+        staging(tmp.path()) == 0 && !lock_path(&out).exists(),
+        "{:?}",
+        names(tmp.path())
+    );
+    assert!(
+        !left || notices.contains("removed the unfinished output of a killed run"),
+        "{notices}"
+    );
+    assert_eq!(comparable(&out), want);
+    assert_eq!(snapshot(&site), inputs);
+}
+
+#[test]
+fn evaluate_killed_at_random_moments_leaves_units_whole_and_the_report_old_or_new() {
+    let tmp = tempdir();
+    let exp = write_exp(
+        tmp.path(),
+        &crate::evaluate::TINY.replace("tau = [5, 25]", "tau = [5]"),
+    );
+    let exp_bytes = std::fs::read(&exp).unwrap();
+    let args = |out: &Path| -> Vec<String> {
+        ["evaluate", s(&exp), "--out", s(out)]
+            .iter()
+            .map(|a| a.to_string())
+            .collect()
+    };
+    let full = tmp.path().join("full");
+    let t0 = std::time::Instant::now();
+    assert_ok(
+        &std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+            .args(args(&full))
+            .output()
+            .unwrap(),
+    );
+    let full_ms = t0.elapsed().as_millis().max(50) as u64;
+    let want_csv = std::fs::read(full.join("results.csv")).unwrap();
+    let unit_csv =
+        |out: &Path, id: &str| std::fs::read(out.join("units").join(id).join("curves.csv"));
+
+    // The old report: shard 0 of 2 and its report, half the units.
+    let out = tmp.path().join("out");
+    let mut a = args(&out);
+    a.extend(["--shard".into(), "0/2".into()]);
+    assert_ok(
+        &std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+            .args(&a)
+            .output()
+            .unwrap(),
+    );
+    assert_ok(&reefscout(&["evaluate", "report", s(&out)]));
+    let old_csv = std::fs::read(out.join("results.csv")).unwrap();
+    let summary_complete = |out: &Path| -> u64 {
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        v["complete"].as_u64().unwrap()
+    };
+    let old_complete = summary_complete(&out);
+    let all_units = names(&full.join("units")).len() as u64;
+    assert!(old_complete < all_units && old_csv != want_csv);
+
+    // Kills that caught a unit half-written, or landed after a unit or the new report.
+    let (mut mattered, mut done) = (0, names(&out.join("units")).len());
+    kill_at_random(&args(&out), full_ms, 133, 8, || {
+        let now = names(&out.join("units"));
+        mattered += usize::from(now.len() > done || now.iter().any(|id| id.starts_with('.')));
+        done = now.len();
+        for id in now {
+            if id.starts_with('.') {
+                continue;
+            }
+            assert!(
+                out.join("units").join(&id).join("unit.json").is_file(),
+                "{id} not whole"
+            );
+            assert_eq!(
+                unit_csv(&out, &id).unwrap(),
+                unit_csv(&full, &id).unwrap(),
+                "{id}"
+            );
+        }
+        // The report is one set: results.csv and summary.json of the same merge.
+        let csv = std::fs::read(out.join("results.csv")).unwrap();
+        let complete = summary_complete(&out);
+        if csv == old_csv {
+            assert_eq!(
+                complete, old_complete,
+                "a new summary beside the old results"
+            );
+        } else {
+            assert_eq!(csv, want_csv, "results.csv neither old nor new");
+            assert_eq!(complete, all_units, "an old summary beside the new results");
+            mattered += 1;
+        }
+    });
+    assert!(mattered >= 1, "no kill landed late enough to matter");
+    let notices = assert_ok(
+        &std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+            .args(args(&out))
+            .output()
+            .unwrap(),
+    );
+    assert_eq!(
+        std::fs::read(out.join("results.csv")).unwrap(),
+        want_csv,
+        "{notices}"
+    );
+    assert_eq!(summary_complete(&out), all_units);
+    let hidden: Vec<String> = names(&out.join("units"))
+        .into_iter()
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
+    let reports: Vec<String> = names(&out)
+        .into_iter()
+        .filter(|n| n.starts_with(".report-"))
+        .collect();
+    assert_eq!(reports.len(), 1, "{:?}", names(&out));
+    assert!(!out.join(".lock").exists());
+    assert_eq!(std::fs::read(&exp).unwrap(), exp_bytes);
+}
