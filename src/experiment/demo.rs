@@ -212,7 +212,7 @@ fn run_imagery(
 /// Checks, locks and stages the demo's output folder, before any work (see
 /// [`begin_folder`]); the demo has no inputs but its flags.
 pub fn begin(cfg: &DemoConfig, notice: &mut dyn FnMut(String)) -> crate::Result<StagedFolder> {
-    begin_folder("--out", &cfg.out, &[], notice)
+    begin_folder("--out", &cfg.out, &[], &[], notice)
 }
 
 /// The whole demo into its output folder, staged by [`begin`]: the run (the rendered site

@@ -11,16 +11,45 @@ use crate::util::folder::StagedFolder;
 use crate::{Error, Result};
 use std::path::Path;
 
+/// Whether a run writes `name` directly in its output folder: `curves.csv`, `summary.json`,
+/// the figures, and demo's rendered site.
+pub fn is_run_output(name: &str) -> bool {
+    ["curves.csv", "summary.json", super::demo::IMAGERY_SITE].contains(&name)
+        || ["reward_", "heatmap_", "scatter_"]
+            .iter()
+            .any(|p| name.starts_with(p) && name.ends_with(".png"))
+}
+
 /// Opens the output folder `dir` (given as `flag`) of a run before any work: refused if it
-/// is not a folder, is or holds one of `inputs`, or cannot be written; then locked, with
-/// a killed run's leftovers recovered, and staged.
+/// is not a folder, is or holds one of `inputs`, or cannot be written; and, since the run
+/// replaces it whole, if it holds anything but a run's outputs (`is_run_output`) and the
+/// names in `also`. Then locked, with a killed run's leftovers recovered, and staged.
 pub fn begin_folder(
     flag: &str,
     dir: &Path,
     inputs: &[&Path],
+    also: &[&str],
     notice: &mut dyn FnMut(String),
 ) -> Result<StagedFolder> {
     crate::util::paths::check_folder_output(flag, dir, inputs)?;
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        let mut foreign: Vec<String> = entries
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| !is_run_output(n) && !also.contains(&n.as_str()))
+            .collect();
+        foreign.sort();
+        if let Some(first) = foreign.first() {
+            return Err(Error::config(
+                flag,
+                dir.display(),
+                format!(
+                    "holds {first}, which no run writes; a run replaces its folder whole, so \
+                     name a new folder or one a run wrote"
+                ),
+            ));
+        }
+    }
     StagedFolder::begin(dir, notice)
 }
 

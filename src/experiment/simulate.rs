@@ -89,7 +89,18 @@ pub fn begin_outputs(
             check_file_output("--trajectories", path, &inputs)?;
         }
     }
-    begin_folder("--out", &cfg.out, &inputs, notice)
+    // The trajectories file where it lies directly in the folder (a previous run's).
+    let own: Vec<String> = cfg
+        .trajectories
+        .iter()
+        .filter(|t| {
+            use crate::util::paths::resolve;
+            resolve(t).parent() == Some(resolve(&cfg.out).as_path())
+        })
+        .filter_map(|t| t.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let also: Vec<&str> = own.iter().map(String::as_str).collect();
+    begin_folder("--out", &cfg.out, &inputs, &also, notice)
 }
 
 /// Runs every policy of `prepared` for its species.

@@ -144,6 +144,11 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
         .success());
     let file = tmp.path().join("a_file");
     std::fs::write(&file, b"keep").unwrap();
+    // A folder of the user's own: the run would replace it whole.
+    let mine = tmp.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("notes.txt"), b"mine").unwrap();
+    std::fs::write(mine.join("curves.csv"), b"an old run's").unwrap();
     let out = tmp.path().join("out");
     let traj = |p: &Path| vec!["--trajectories".to_string(), s(p).to_string()];
     let cases: Vec<(PathBuf, Vec<String>, Vec<&str>)> = vec![
@@ -163,6 +168,11 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
             fifo.clone(),
             vec![],
             vec!["--out", "is a FIFO; name a folder"],
+        ),
+        (
+            mine.clone(),
+            vec![],
+            vec!["--out", "holds notes.txt, which no run writes"],
         ),
         (
             PathBuf::from("/proc/reefscout-out"),
@@ -199,6 +209,7 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
         assert_eq!(snapshot(&site), inputs, "{o:?}: an input changed");
     }
     assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+    assert_eq!(names(&mine), ["curves.csv", "notes.txt"]);
 
     // score: its --out over the patches (by another spelling) or a FIFO.
     let patches = site.join("embeddings.safetensors");
