@@ -345,6 +345,14 @@ fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lo
     assert_ok(&run(&["--shard", "1/6"]));
     assert_eq!(names(&ev.join("units")).len(), 2);
     drop(shard);
+    // The report after a killed whole run: its lock is replaced, with a notice.
+    std::fs::write(ev.join(".lock"), format!("{dead_pid}\n")).unwrap();
+    let notices = assert_ok(&reefscout(&["evaluate", "report", s(&ev)]));
+    assert!(
+        notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),
+        "{notices}"
+    );
+    assert!(!ev.join(".lock").exists());
 }
 
 /// A `simulate` folder's files, with `summary.json` (which holds the wall time) reduced
