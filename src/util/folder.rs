@@ -152,9 +152,14 @@ fn recover(
         .filter_map(|e| {
             let n = e.file_name();
             let s = n.to_string_lossy();
-            if s.starts_with(&old) {
+            // Exactly `.NAME.TAG-PID`: not another output's staged folder.
+            let pid = |prefix: &str| {
+                s.strip_prefix(prefix)
+                    .is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
+            };
+            if pid(&old) {
                 Some((n, true))
-            } else if s.starts_with(&new) {
+            } else if pid(&new) {
                 Some((n, false))
             } else {
                 None
@@ -216,6 +221,9 @@ pub fn publish_set(dir: &Path, set: &str, staged: &Path, names: &[String]) -> Re
         let s = n.to_string_lossy();
         if s.starts_with(&prefix) && n != target {
             let _ = std::fs::remove_dir_all(e.path());
+        } else if s.starts_with('.') && s.contains(".link-") {
+            // A link a killed publish made but never renamed into place.
+            let _ = std::fs::remove_file(e.path());
         } else if let Ok(to) = std::fs::read_link(e.path()) {
             if to.to_string_lossy().starts_with(&into) && !names.iter().any(|k| *k == s) {
                 let _ = std::fs::remove_file(e.path());
@@ -272,13 +280,15 @@ mod tests {
         std::fs::create_dir(dir.path().join(".out.old-1")).unwrap();
         std::fs::write(dir.path().join(".out.old-1/summary.json"), b"old").unwrap();
         std::fs::create_dir(dir.path().join(".out.new-2")).unwrap();
+        // Another output's staged folder (`--out out.new-x`) is not this one's to remove.
+        std::fs::create_dir(dir.path().join(".out.new-x.new-3")).unwrap();
         std::fs::write(lock_path(&dest), b"999999999\n").unwrap();
         let mut notes = Vec::new();
         let f = StagedFolder::begin(&dest, &mut |n| notes.push(n)).unwrap();
         assert_eq!(notes.len(), 3, "{notes:?}");
         assert_eq!(std::fs::read(dest.join("summary.json")).unwrap(), b"old");
         drop(f);
-        assert_eq!(names(dir.path()), ["out"]);
+        assert_eq!(names(dir.path()), [".out.new-x.new-3", "out"]);
     }
 
     #[test]
