@@ -1,7 +1,7 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use crate::experiment::demo::{run_demo, write_outputs, DemoConfig, DEMO_DIM, DEMO_TRIALS};
+use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::curves::TABLE_TIMES;
@@ -9,7 +9,6 @@ use crate::sim::SimConfig;
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
-use anyhow::Context;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -129,12 +128,13 @@ impl DemoArgs {
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let cfg = args.to_config()?;
+    let folder = demo::begin(&cfg, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let out = run_demo(&cfg, engine.as_ref(), show)?;
+    let out = run_into_folder(&cfg, folder, engine.as_ref(), show)?;
     if let Some(why) = out.imagery.get("skipped").and_then(|v| v.as_str()) {
         eprintln!("notice: skipping the rendered-imagery site: {why}");
     }
@@ -145,7 +145,6 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     {
         eprintln!("{notice}");
     }
-    write_outputs(&cfg, &out, &cfg.out).with_context(|| "writing the demo's outputs")?;
     println!(
         "{}",
         report::table::reward_table(&out.curves(), &TABLE_TIMES)

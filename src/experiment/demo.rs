@@ -3,7 +3,7 @@
 //! descriptor model and replayed, so images → embeddings → scores → decisions → rewards →
 //! reports run end to end.
 
-use super::outputs::write_run_outputs;
+use super::outputs::{begin_folder, write_run_outputs};
 use super::summary::{SourceSummary, Summary};
 use crate::score::ScoreEngine;
 use crate::sim::curves::RewardCurve;
@@ -11,6 +11,7 @@ use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use crate::survey::scorer::Thresholds;
 use crate::util::atomic::write_atomic;
+use crate::util::folder::StagedFolder;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -207,6 +208,35 @@ fn run_imagery(
         thumbnail: loaded.thumbnail,
         summary,
     })
+}
+
+/// Checks, locks and stages the demo's output folder, before any work (see
+/// [`begin_folder`]); the demo has no inputs but its flags.
+pub fn begin(cfg: &DemoConfig, notice: &mut dyn FnMut(String)) -> crate::Result<StagedFolder> {
+    begin_folder("--out", &cfg.out, &[], &[], notice)
+}
+
+/// The whole demo into its output folder, staged by [`begin`]: the run (the rendered site
+/// included) and its outputs go into the staged copy, which then replaces the folder whole.
+pub fn run_into_folder(
+    cfg: &DemoConfig,
+    folder: StagedFolder,
+    engine: &dyn ScoreEngine,
+    show_progress: bool,
+) -> crate::Result<DemoOutput> {
+    let staged = DemoConfig {
+        out: folder.path().to_path_buf(),
+        ..cfg.clone()
+    };
+    let mut out = run_demo(&staged, engine, show_progress)?;
+    // The summary names the rendered site where it will be, not where it was staged.
+    if let Some(dir) = out.imagery.get_mut("dir") {
+        let final_dir = cfg.out.join(IMAGERY_SITE).join("site");
+        *dir = serde_json::Value::String(final_dir.display().to_string());
+    }
+    write_outputs(cfg, &out, folder.path())?;
+    folder.commit()?;
+    Ok(out)
 }
 
 /// Writes every output file atomically; `summary.json` goes last, so its presence marks a
