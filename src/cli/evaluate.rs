@@ -3,7 +3,10 @@
 //! its report.
 
 use crate::experiment::evaluate::{
-    self as ev, shard::Shard, slurm, spec::ExperimentSpec, Progress,
+    self as ev,
+    session::{self, Experiment},
+    shard::Shard,
+    slurm, Progress,
 };
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::Error;
@@ -59,15 +62,6 @@ pub enum EvaluateCommand {
     },
 }
 
-fn backend_name(b: BackendChoice) -> &'static str {
-    match b {
-        BackendChoice::Auto => "auto",
-        BackendChoice::Gpu => "gpu",
-        BackendChoice::Cpu => "cpu",
-        BackendChoice::CpuF32 => "cpu-f32",
-    }
-}
-
 pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     if let Some(EvaluateCommand::Report { dir }) = &args.command {
         return report(dir);
@@ -75,110 +69,47 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     let (Some(path), Some(out)) = (&args.experiment, &args.out) else {
         anyhow::bail!("give EXP.toml and --out DIR");
     };
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
-    let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
-    let spec = ExperimentSpec::parse(&text, &abs)?;
+    let exp = Experiment::read(path)?;
     if args.plan {
-        let plan = ev::plan(&spec, out)?;
-        if args.json {
-            let done = plan.iter().filter(|p| p.done).count();
-            let json = serde_json::json!({"units": plan.len(), "done": done, "plan": plan});
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&json).expect("JSON of plain values")
-            );
-        } else {
-            for p in &plan {
-                println!(
-                    "{}  {} trials  {}",
-                    p.id,
-                    p.trials,
-                    if p.done { "done" } else { "to do" }
-                );
-            }
-            let done = plan.iter().filter(|p| p.done).count();
-            println!(
-                "{} units, {done} done, {} to do",
-                plan.len(),
-                plan.len() - done
-            );
-        }
-        return Ok(());
+        return print_plan(&ev::plan(&exp.spec, out)?, args.json);
     }
     let mut notice = |n: String| eprintln!("{n}");
     if args.slurm {
-        let units = ev::units::enumerate(&spec)?;
-        ev::state::check_out(out, &spec)?;
-        let _locks = ev::state::lock_out(out, None, &mut notice)?;
-        ev::state::prepare_out(out, &spec, &text)?;
         let binary =
             std::env::current_exe().map_err(|e| Error::io("locate", "reefscout binary", e))?;
-        let scripts = slurm::write_scripts(
-            &binary,
-            &abs,
-            out,
-            &spec.name,
-            units.len(),
-            &slurm::SlurmOptions {
-                cpus_per_task: args.cpus_per_task,
-                time: args.time.clone(),
-                partition: args.partition.clone(),
-                max_parallel: args.max_parallel,
-                backend: args.backend.map(|b| backend_name(b).to_string()),
-            },
-        )?;
-        for line in scripts.commands() {
+        let opts = slurm::SlurmOptions {
+            cpus_per_task: args.cpus_per_task,
+            time: args.time.clone(),
+            partition: args.partition.clone(),
+            max_parallel: args.max_parallel,
+            backend: args.backend.map(session::backend_flag),
+        };
+        for line in exp
+            .write_slurm(&binary, out, &opts, &mut notice)?
+            .commands()
+        {
             println!("{line}");
         }
         return Ok(());
     }
-    let explicit = args.shard.as_deref().map(Shard::parse).transpose()?;
-    let shard = match explicit {
-        Some(s) => Some(s),
-        None => Shard::from_env(|k| std::env::var(k).ok())?,
-    };
-    let choice = match args.backend {
-        Some(b) => b,
-        None => <BackendChoice as clap::ValueEnum>::from_str(&spec.backend, true)
-            .map_err(|e| Error::config("backend", &spec.backend, e))?,
-    };
+    let shard = session::resolve_shard(args.shard.as_deref())?;
+    let choice = exp.backend(args.backend)?;
     // Refuse a folder of another experiment, or over an input, or locked, before the engine
     // says anything. A whole run keeps the lock through its report.
-    ev::state::check_out(out, &spec)?;
-    let _locks = ev::state::lock_out(out, shard, &mut notice)?;
-    ev::state::prepare_out(out, &spec, &text)?;
-    let (engine, notice) = make_engine(choice)?;
-    if let Some(n) = notice {
+    let _locks = exp.open_out(out, shard, &mut notice)?;
+    let (engine, engine_notice) = make_engine(choice)?;
+    if let Some(n) = engine_notice {
         eprintln!("{n}");
     }
-    let whole = Shard::new(0, 1)?;
-    let units = ev::units::enumerate(&spec)?;
-    let share = shard.unwrap_or(whole).select(&units);
-    let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let steps: u64 = share
-        .iter()
-        .filter(|u| !ev::state::is_complete(out, u))
-        .map(|u| ev::unit_steps(&spec, u))
-        .sum();
-    let bar = if show {
-        ProgressBar::new(steps)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{msg:40} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}",
-        )
-        .expect("a valid template")
-        .progress_chars("=> "),
-    );
+    let share = shard.unwrap_or(Shard::new(0, 1)?);
+    let bar = progress_bar(exp.pending_steps(out, share)?);
     let done = std::cell::Cell::new(0usize);
-    let total = share.len();
+    let total = share.select(&ev::units::enumerate(&exp.spec)?).len();
     let outcome = ev::run(
-        &spec,
-        &text,
+        &exp.spec,
+        &exp.text,
         out,
-        shard.unwrap_or(whole),
+        share,
         engine.as_ref(),
         &|p| match p {
             Progress::Loading(site) => bar.set_message(format!("loading site {site}")),
@@ -190,7 +121,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     println!(
         "{}: computed {} units, {} already complete, of {} in {}",
-        spec.name,
+        exp.spec.name,
         outcome.computed,
         outcome.skipped,
         outcome.share,
@@ -202,6 +133,48 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     if shard.is_none() {
         print_report(ev::merge::report(out)?, out);
     }
+    Ok(())
+}
+
+/// A bar over `steps` trial steps on a terminal; hidden otherwise.
+fn progress_bar(steps: u64) -> ProgressBar {
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{msg:40} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+fn print_plan(plan: &[ev::PlanEntry], json: bool) -> anyhow::Result<()> {
+    let done = plan.iter().filter(|p| p.done).count();
+    if json {
+        let json = serde_json::json!({"units": plan.len(), "done": done, "plan": plan});
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json).expect("JSON of plain values")
+        );
+        return Ok(());
+    }
+    for p in plan {
+        println!(
+            "{}  {} trials  {}",
+            p.id,
+            p.trials,
+            if p.done { "done" } else { "to do" }
+        );
+    }
+    println!(
+        "{} units, {done} done, {} to do",
+        plan.len(),
+        plan.len() - done
+    );
     Ok(())
 }
 

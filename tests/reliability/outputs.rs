@@ -72,6 +72,7 @@ fn small_site(dir: &Path) {
             patch_size: 14,
             images: names.clone(),
             dtype: StoreDtype::F32,
+            inference: Default::default(),
         },
         grid_side: side,
         dim,

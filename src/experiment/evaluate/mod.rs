@@ -8,6 +8,7 @@
 pub mod findings;
 pub mod merge;
 pub mod run_unit;
+pub mod session;
 pub mod shard;
 pub mod slurm;
 pub mod spec;

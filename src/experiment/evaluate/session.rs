@@ -1,0 +1,101 @@
+//! What every `evaluate` invocation does before its work, in one place: read the
+//! experiment file, pick the shard and the backend, and open the output folder (checked
+//! against the experiment and its inputs, locked, the experiment recorded), so the command
+//! line only parses flags and prints.
+
+use super::shard::Shard;
+use super::slurm::{self, SlurmOptions, SlurmScripts};
+use super::spec::ExperimentSpec;
+use super::{state, unit_steps, units};
+use crate::score::backend::BackendChoice;
+use crate::util::lock::OutputLock;
+use crate::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// An experiment file, read and validated.
+pub struct Experiment {
+    pub spec: ExperimentSpec,
+    /// The file's text, recorded in the output folder.
+    pub text: String,
+    /// The file's absolute path (paths inside it are relative to it).
+    pub path: PathBuf,
+}
+
+impl Experiment {
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
+        let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
+        let spec = ExperimentSpec::parse(&text, &abs)?;
+        Ok(Self {
+            spec,
+            text,
+            path: abs,
+        })
+    }
+
+    /// The backend: `flag` where given, else the file's `backend`.
+    pub fn backend(&self, flag: Option<BackendChoice>) -> Result<BackendChoice> {
+        match flag {
+            Some(b) => Ok(b),
+            None => <BackendChoice as clap::ValueEnum>::from_str(&self.spec.backend, true)
+                .map_err(|e| Error::config("backend", &self.spec.backend, e)),
+        }
+    }
+
+    /// Opens `out` for this experiment before any work: a folder of another experiment,
+    /// over an input, or not writable is refused; it is locked (a shard shares the
+    /// folder's lock and holds its own), and the experiment is recorded in it. The
+    /// returned locks are held while the folder is written.
+    pub fn open_out(
+        &self,
+        out: &Path,
+        shard: Option<Shard>,
+        notice: &mut dyn FnMut(String),
+    ) -> Result<Vec<OutputLock>> {
+        state::check_out(out, &self.spec)?;
+        let locks = state::lock_out(out, shard, notice)?;
+        state::prepare_out(out, &self.spec, &self.text)?;
+        Ok(locks)
+    }
+
+    /// Trial steps of `shard`'s units not yet complete in `out`, for a progress bar.
+    pub fn pending_steps(&self, out: &Path, shard: Shard) -> Result<u64> {
+        let units = units::enumerate(&self.spec)?;
+        Ok(shard
+            .select(&units)
+            .iter()
+            .filter(|u| !state::is_complete(out, u))
+            .map(|u| unit_steps(&self.spec, u))
+            .sum())
+    }
+
+    /// `--slurm`: opens `out` and writes its job-array and report scripts, one array task
+    /// per unit, that run `binary`.
+    pub fn write_slurm(
+        &self,
+        binary: &Path,
+        out: &Path,
+        opts: &SlurmOptions,
+        notice: &mut dyn FnMut(String),
+    ) -> Result<SlurmScripts> {
+        let units = units::enumerate(&self.spec)?;
+        let _locks = self.open_out(out, None, notice)?;
+        slurm::write_scripts(binary, &self.path, out, &self.spec.name, units.len(), opts)
+    }
+}
+
+/// The shard to run: `--shard I/N` where given, else a Slurm array task's variables, else
+/// none (the whole experiment).
+pub fn resolve_shard(flag: Option<&str>) -> Result<Option<Shard>> {
+    match flag {
+        Some(s) => Shard::parse(s).map(Some),
+        None => Shard::from_env(|k| std::env::var(k).ok()),
+    }
+}
+
+/// The name `--backend` takes for `choice`, to pass it on to array tasks.
+pub fn backend_flag(choice: BackendChoice) -> String {
+    clap::ValueEnum::to_possible_value(&choice)
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default()
+}
