@@ -214,8 +214,9 @@ pub trait ScoreEngine: Send + Sync {
     /// The half-width around a threshold or a class tie inside which a value from
     /// [`ScoreEngine::class_maxima`] may decide differently from the exact cosine, for
     /// dimension `dim`: callers that decide from those values must re-decide in f64
-    /// within it. f32 engines: [`ScoreParams::epsilon_for_dim`]; the AMX engine: its bf16
-    /// bound ([`amx::bf16::worst_case_bound`]).
+    /// within it. Every engine here reports f32-accurate maxima (the AMX engine re-scores
+    /// its candidates for the max in f32), so the default is [`ScoreParams::epsilon_for_dim`];
+    /// an engine with coarser maxima must widen it.
     fn epsilon(&self, dim: usize) -> f32 {
         ScoreParams::epsilon_for_dim(dim)
     }

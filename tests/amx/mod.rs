@@ -1,6 +1,6 @@
 //! The AMX bf16 engine: classes and counts equal the f64 reference exactly on fresh seeded
 //! inputs (d ∈ {48, 384, 768}, M ∈ {1, 25, 200}, sizes off every tile, patches built on a
-//! threshold or on a tie), `class_maxima` stays within the engine's stated bound, the
+//! threshold or on a tie), `class_maxima` is f32-accurate, the
 //! re-decided share is reported, and `REEFSCOUT_NO_AMX=1` forces the fp32 engine.
 //!
 //! Tests skip with a printed reason where the CPU has no usable AMX; a missing oneDNN
@@ -10,7 +10,6 @@ use crate::common::{normal, rng, tempdir};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use reefscout::score::amx::{amx_usable, dnnl::Dnnl, AmxEngine};
-use reefscout::score::cpu::CpuEngine;
 use reefscout::score::{exact_class_scores, reference, ExemplarSet, Job, ScoreEngine, ScoreParams};
 use reefscout::store::PatchStore;
 use std::sync::atomic::Ordering;
@@ -260,9 +259,11 @@ fn amx_one_patch_grid_and_empty_class() {
     }
 }
 
+/// `class_maxima` is f32-accurate (its candidates for the max re-scored in f32), so the
+/// simulator decides from it within the f32 epsilon, as on the fp32 engine.
 #[test]
-fn amx_class_maxima_lie_within_the_stated_bound() {
-    let Some(e) = engine("amx_class_maxima_lie_within_the_stated_bound") else {
+fn amx_class_maxima_are_f32_accurate() {
+    let Some(e) = engine("amx_class_maxima_are_f32_accurate") else {
         return;
     };
     for dim in [384usize, 768] {
@@ -274,9 +275,8 @@ fn amx_class_maxima_lie_within_the_stated_bound() {
             })
             .collect();
         let got = e.class_maxima(&c.store, &jobs).unwrap();
-        let f32_maxima = CpuEngine::default().class_maxima(&c.store, &jobs).unwrap();
         let bound = e.epsilon(dim) as f64;
-        assert!(bound > ScoreParams::epsilon_for_dim(dim) as f64);
+        assert_eq!(e.epsilon(dim), ScoreParams::epsilon_for_dim(dim));
         let p = c.store.patches();
         let mut worst = 0.0f64;
         for (j, job) in jobs.iter().enumerate() {
@@ -286,13 +286,14 @@ fn amx_class_maxima_lie_within_the_stated_bound() {
                 for k in 0..2 {
                     let err = (got[j][k * p + q] as f64 - exact[k].max(0.0)).abs();
                     worst = worst.max(err);
-                    assert!(err <= bound, "d={dim}: error {err} above the bound {bound}");
+                    assert!(
+                        err <= bound,
+                        "d={dim}: error {err} above the f32 bound {bound}"
+                    );
                 }
             }
         }
-        // bf16 really ran: the values differ from the fp32 engine's somewhere.
-        assert_ne!(got, f32_maxima, "d={dim}: bf16 maxima equal the f32 ones");
-        eprintln!("amx d={dim}: largest class-max error {worst:.2e}, stated bound {bound:.2e}");
+        eprintln!("amx d={dim}: largest class-max error {worst:.2e}, f32 bound {bound:.2e}");
     }
 }
 

@@ -6,8 +6,11 @@
 //! exemplar set once (cached in the set). Every score carries the proven per-row error
 //! bound of [`bf16`]; a patch whose bf16 scores could decide differently within it is
 //! re-scored in f32 as the fp32 engine does, and re-decided in f64 where the f32 scores are
-//! within the f32 epsilon ([`super::decide`]). Work is split into (image, row chunk)
-//! rayon tasks, each one single-threaded oneDNN call, like the fp32 engine.
+//! within the f32 epsilon ([`super::decide`]). `class_maxima` re-scores in f32 each row's
+//! exemplars that can be its class's max (bf16 dot within twice the bound of the best), so
+//! its values are f32-accurate and callers (the simulator's pair cache) decide within the
+//! f32 epsilon, not the much wider bf16 band. Work is split into (image, row chunk) rayon
+//! tasks, each one single-threaded oneDNN call, like the fp32 engine.
 
 pub mod bf16;
 pub mod dnnl;
@@ -380,10 +383,6 @@ impl ScoreEngine for AmxEngine {
         )
     }
 
-    fn epsilon(&self, dim: usize) -> f32 {
-        bf16::worst_case_bound(dim).max(ScoreParams::epsilon_for_dim(dim))
-    }
-
     fn score(
         &self,
         store: &PatchStore,
@@ -479,17 +478,34 @@ impl ScoreEngine for AmxEngine {
                     .enumerate()
                     .try_for_each(|(i, out)| {
                         let n_rows = out.len() / classes.max(1);
+                        let first = i * chunk;
+                        let inv = store.inv_norms(job.image);
                         self.row_maxima(
                             &rows,
                             p,
                             job.image,
                             &packed,
-                            i * chunk,
+                            first,
                             n_rows,
-                            |r, m, _, _| {
-                                for (o, v) in out[r * classes..(r + 1) * classes].iter_mut().zip(m)
-                                {
-                                    *o = v.max(0.0);
+                            |r, _, e, dots| {
+                                // f32-accurate, so callers decide within the f32 epsilon.
+                                let x = store.patch(job.image, first + r);
+                                let row = &mut out[r * classes..(r + 1) * classes];
+                                for (c, o) in row.iter_mut().enumerate() {
+                                    let (lo, hi) = packed.ranges[c];
+                                    *o = if lo == hi {
+                                        0.0
+                                    } else {
+                                        let set = job.classes[c];
+                                        let v = f32_class_max(
+                                            x,
+                                            inv[first + r],
+                                            set,
+                                            &dots[lo..hi],
+                                            e[c],
+                                        );
+                                        v.max(0.0)
+                                    };
                                 }
                             },
                         )
