@@ -13,6 +13,7 @@ mod pipeline;
 mod planners;
 mod reliability;
 mod rewards;
+mod scale;
 mod scoring;
 mod sites;
 mod survey;

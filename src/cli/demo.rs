@@ -5,7 +5,7 @@ use crate::experiment::demo::{run_demo, write_outputs, DemoConfig, DEMO_DIM, DEM
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::curves::TABLE_TIMES;
-use crate::sim::SimConfig;
+use crate::sim::{cache_bytes, SimConfig, DEFAULT_CACHE_MIB};
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
@@ -49,6 +49,10 @@ pub struct DemoArgs {
     /// bundled descriptor model through ONNX Runtime, then replayed).
     #[arg(long)]
     pub no_imagery: bool,
+    /// Memory cap of the simulator's pair-score cache, in MiB; past it, scores are evicted
+    /// and computed again when needed (same results, more scoring).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_CACHE_MIB)]
+    pub cache_mib: usize,
 }
 
 /// The survey settings `demo` and `simulate` share: the context buffer and the stuck rule.
@@ -105,6 +109,7 @@ impl DemoArgs {
         let mut sim = SimConfig::new(self.dim);
         sim.seed = self.seed;
         sim.trials = self.trials;
+        sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
         self.survey.apply(&mut sim);
         sim.validate()?;
         let sites = self

@@ -28,6 +28,10 @@ pub struct EvaluateArgs {
     /// Scoring backend; overrides the file's `backend`.
     #[arg(long, value_enum)]
     pub backend: Option<BackendChoice>,
+    /// Memory cap of the simulator's pair-score cache per unit, in MiB (default 4096);
+    /// past it, scores are evicted and computed again when needed (same results).
+    #[arg(long, value_name = "N")]
+    pub cache_mib: Option<usize>,
     /// List the units, their count, the work in each and what is already done.
     #[arg(long)]
     pub plan: bool,
@@ -77,7 +81,10 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     };
     let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
     let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
-    let spec = ExperimentSpec::parse(&text, &abs)?;
+    let mut spec = ExperimentSpec::parse(&text, &abs)?;
+    if let Some(mib) = args.cache_mib {
+        spec.cache_bytes = crate::sim::cache_bytes("--cache-mib", mib)?;
+    }
     if args.plan {
         let plan = ev::plan(&spec, out)?;
         if args.json {

@@ -7,7 +7,7 @@ use crate::experiment::simulate::{self, SimulateConfig};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::curves::TABLE_TIMES;
-use crate::sim::SimConfig;
+use crate::sim::{cache_bytes, SimConfig, DEFAULT_CACHE_MIB};
 use crate::survey::policy::parse_policies;
 use crate::survey::scorer::Thresholds;
 use anyhow::Context;
@@ -55,6 +55,10 @@ pub struct SimulateArgs {
     /// Also write every trial's path as CSV (`policy,context,trial,step,row,col`).
     #[arg(long)]
     pub trajectories: Option<PathBuf>,
+    /// Memory cap of the simulator's pair-score cache, in MiB; past it, scores are evicted
+    /// and computed again when needed (same results, more scoring).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_CACHE_MIB)]
+    pub cache_mib: usize,
 }
 
 impl SimulateArgs {
@@ -63,6 +67,7 @@ impl SimulateArgs {
         let mut sim = SimConfig::new(1);
         sim.seed = self.seed;
         sim.trials = self.trials;
+        sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
         self.survey.apply(&mut sim);
         sim.policies = parse_policies(&self.policies)?;
         sim.thresholds = Thresholds::from_slice("--sigma", &self.sigma)?;

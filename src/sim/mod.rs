@@ -45,6 +45,20 @@ pub struct SimConfig {
     /// The operator's clicks for the species being run; `None` simulates them from ground
     /// truth (default).
     pub given_clicks: Option<Clicks>,
+    /// Byte cap of the pair-score and observation caches (default [`DEFAULT_CACHE_MIB`]
+    /// MiB); past it entries are evicted and re-scored when needed, with the same results.
+    pub cache_bytes: usize,
+}
+
+/// The default cache cap in MiB: with a d=768 site's 3.8 GB store (and its 1.9 GB bf16 copy
+/// on AMX) it keeps one run under 10 GB, so it fits a 2-core, 24 GiB machine with room.
+pub const DEFAULT_CACHE_MIB: usize = 4096;
+
+/// The cache cap in bytes for `mib` MiB, as `flag` gives it: at least 1 MiB.
+pub fn cache_bytes(flag: &str, mib: usize) -> Result<usize> {
+    mib.checked_mul(1 << 20)
+        .filter(|_| mib >= 1)
+        .ok_or_else(|| Error::config(flag, mib, "must be a size in MiB, ≥ 1"))
 }
 
 impl SimConfig {
@@ -59,6 +73,7 @@ impl SimConfig {
             head: HeadParams::default(),
             policies: Policy::paper(),
             given_clicks: None,
+            cache_bytes: DEFAULT_CACHE_MIB << 20,
         }
     }
 
@@ -94,6 +109,8 @@ pub struct RunStats {
     pub redecided: u64,
     /// Running-buffer updates (observations with Φ_target ≥ τ).
     pub pushes: u64,
+    /// Cached pairs and observations dropped to stay under the cache's byte cap.
+    pub evicted: u64,
 }
 
 /// One trial's path: the cell of each step, step 0 the start cell.
@@ -226,6 +243,7 @@ pub fn run_species(
         cfg.survey.context.k,
         hard_blocks,
     )?;
+    cache.set_cap(cfg.cache_bytes);
     let initial = initial_sample(&mut cache, &clicks)?;
     // Trajectory-independent: the initial sample against every image (the Fixed buffer).
     if cfg.policies.iter().any(|p| p.uses_classes()) {

@@ -5,6 +5,11 @@
 //! whose combined f32 scores lie within epsilon of a threshold or a tie is re-decided in f64
 //! against the trial's whole buffer, so decisions, and curves, equal the f64 reference on
 //! every backend. Observations are cached per (image, live samples), across trials.
+//!
+//! Both caches together hold at most a byte cap ([`PairCache::set_cap`]): past it, the
+//! least recently used entries go until a quarter of the cap is free, and an evicted pair or
+//! observation is simply computed again when next needed. Decisions are exact, so eviction
+//! never changes a class, a sample or a curve; only the counters of work done move.
 
 use super::RunStats;
 use crate::score::{
@@ -20,6 +25,13 @@ use crate::{Error, Result};
 use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 
+/// Bookkeeping bytes counted per cached entry beside its payload (hash-map slot, key, Arc
+/// header, allocator rounding): an estimate, so the cap bounds the real footprint.
+const ENTRY_OVERHEAD: usize = 96;
+
+/// A cached value with the tick of its last use.
+type Used<T> = (T, u64);
+
 /// Per-species state shared by every trial: exemplars, samples and the score caches.
 pub struct PairCache<'a> {
     site: &'a Site,
@@ -30,9 +42,15 @@ pub struct PairCache<'a> {
     /// `max(S_target, 0)` per patch, `[images, patches]`.
     target_scores: Vec<f32>,
     bank: SampleBank,
-    /// `max(S_sample, 0)` per patch of an image, keyed by (sample, image).
-    pairs: HashMap<(SampleId, u32), Arc<[f32]>>,
-    observations: HashMap<(u32, Vec<SampleId>), Arc<Observation>>,
+    /// `max(S_sample, 0)` per patch of an image, keyed by (sample, image), with the tick of
+    /// its last use.
+    pairs: HashMap<(SampleId, u32), Used<Arc<[f32]>>>,
+    observations: HashMap<(u32, Vec<SampleId>), Used<Arc<Observation>>>,
+    /// The use clock: advanced once per call, so what one call needs is never evicted by it.
+    tick: u64,
+    /// Bytes held by both caches, and their cap.
+    bytes: usize,
+    cap: usize,
     /// Hard-substrate patches per sub-block, `[images, BLOCKS]`.
     hard: &'a [u32],
     block_of: Vec<u32>,
@@ -82,10 +100,75 @@ impl<'a> PairCache<'a> {
             bank: SampleBank::new(key, k, store.dim()),
             pairs: HashMap::new(),
             observations: HashMap::new(),
+            tick: 0,
+            bytes: 0,
+            cap: usize::MAX,
             hard,
             block_of: block_of_patch(side, SPLIT),
             stats: RunStats::default(),
         })
+    }
+
+    /// Caps the bytes both caches hold (default: no cap).
+    pub fn set_cap(&mut self, bytes: usize) {
+        self.cap = bytes;
+        self.evict();
+    }
+
+    /// Bytes the caches hold now.
+    pub fn cached_bytes(&self) -> usize {
+        self.bytes
+    }
+
+    fn pair_bytes(&self) -> usize {
+        self.site.store.patches() * std::mem::size_of::<f32>() + ENTRY_OVERHEAD
+    }
+
+    fn observation_bytes(live: usize) -> usize {
+        std::mem::size_of::<Observation>() + live * std::mem::size_of::<SampleId>() + ENTRY_OVERHEAD
+    }
+
+    /// Past the cap, drops the least recently used entries (never those of the current
+    /// tick) until a quarter of the cap is free.
+    fn evict(&mut self) {
+        if self.bytes <= self.cap {
+            return;
+        }
+        let goal = self.cap - self.cap / 4;
+        let pair = self.pair_bytes();
+        let mut by_age: Vec<(u64, usize)> = self
+            .pairs
+            .values()
+            .map(|&(_, t)| (t, pair))
+            .chain(
+                self.observations
+                    .iter()
+                    .map(|((_, live), &(_, t))| (t, Self::observation_bytes(live.len()))),
+            )
+            .filter(|&(t, _)| t < self.tick)
+            .collect();
+        by_age.sort_unstable_by_key(|&(t, _)| t);
+        let (mut freed, mut cutoff) = (0usize, None);
+        for (t, b) in by_age {
+            if self.bytes - freed <= goal {
+                break;
+            }
+            freed += b;
+            cutoff = Some(t);
+        }
+        let Some(cutoff) = cutoff else { return };
+        // Ties at the cutoff tick go too: they were last used together.
+        let before = self.pairs.len() + self.observations.len();
+        self.pairs.retain(|_, &mut (_, t)| t > cutoff);
+        self.observations.retain(|_, &mut (_, t)| t > cutoff);
+        let after = self.pairs.len() + self.observations.len();
+        self.stats.evicted += (before - after) as u64;
+        self.bytes = self.pairs.len() * pair
+            + self
+                .observations
+                .keys()
+                .map(|(_, live)| Self::observation_bytes(live.len()))
+                .sum::<usize>();
     }
 
     /// The samples drawn so far.
@@ -102,11 +185,18 @@ impl<'a> PairCache<'a> {
     /// Scores, in one engine call, every (sample, image) pair not yet cached: one job per
     /// image, with each missing sample as a class, so an image's patches are read once.
     pub fn ensure_pairs(&mut self, wanted: &[(SampleId, u32)]) -> Result<()> {
+        self.tick += 1;
+        let tick = self.tick;
         let mut by_image: HashMap<u32, Vec<SampleId>> = HashMap::new();
         let mut seen = HashSet::new();
         for &(b, image) in wanted {
-            if !self.pairs.contains_key(&(b, image)) && seen.insert((b, image)) {
-                by_image.entry(image).or_default().push(b);
+            match self.pairs.get_mut(&(b, image)) {
+                Some(entry) => entry.1 = tick,
+                None => {
+                    if seen.insert((b, image)) {
+                        by_image.entry(image).or_default().push(b);
+                    }
+                }
             }
         }
         if by_image.is_empty() {
@@ -124,25 +214,33 @@ impl<'a> PairCache<'a> {
         let scored = self.engine.class_maxima(&self.site.store, &jobs)?;
         drop(jobs);
         let p = self.site.store.patches();
+        let pair = self.pair_bytes();
         self.stats.engine_calls += 1;
         for ((image, bs), maxima) in groups.into_iter().zip(scored) {
             self.stats.pairs_scored += bs.len() as u64;
             for (c, b) in bs.into_iter().enumerate() {
                 self.pairs
-                    .insert((b, image), maxima[c * p..(c + 1) * p].into());
+                    .insert((b, image), (maxima[c * p..(c + 1) * p].into(), tick));
+                self.bytes += pair;
             }
         }
+        self.evict();
         Ok(())
     }
 
     /// Scores, in one engine call, the pairs behind every `(image, live)` observation not
     /// yet cached: the lockstep simulator calls this once per step for all its trials.
     pub fn prefetch(&mut self, needs: &[(usize, Vec<SampleId>)]) -> Result<()> {
-        let wanted: Vec<(SampleId, u32)> = needs
-            .iter()
-            .filter(|(image, live)| !self.has_observation(*image, live))
-            .flat_map(|(image, live)| live.iter().map(move |&b| (b, *image as u32)))
-            .collect();
+        // The observations found now are marked used with the pairs scored next, so the
+        // step's own inserts do not evict them.
+        let tick = self.tick + 1;
+        let mut wanted: Vec<(SampleId, u32)> = Vec::new();
+        for (image, live) in needs {
+            match self.observations.get_mut(&(*image as u32, live.clone())) {
+                Some(entry) => entry.1 = tick,
+                None => wanted.extend(live.iter().map(|&b| (b, *image as u32))),
+            }
+        }
         self.ensure_pairs(&wanted)
     }
 
@@ -167,7 +265,7 @@ impl<'a> PairCache<'a> {
         let st = &self.target_scores[image * p..(image + 1) * p];
         let pairs: Vec<Arc<[f32]>> = live
             .iter()
-            .map(|&b| self.pairs[&(b, image as u32)].clone())
+            .map(|&b| self.pairs[&(b, image as u32)].0.clone())
             .collect();
         let mut class = vec![0u8; p];
         // The engine's class_maxima may be coarser than f32 (AMX bf16): widen to its bound.
@@ -191,7 +289,7 @@ impl<'a> PairCache<'a> {
         self.ensure_pairs(&[(sample, image as u32)])?;
         let p = self.site.store.patches();
         let st = &self.target_scores[image * p..(image + 1) * p];
-        let sc = &self.pairs[&(sample, image as u32)];
+        let sc = &self.pairs[&(sample, image as u32)].0;
         let sigma = self.thresholds;
         let kept = |v: f32, s: f32| if v >= s { v as f64 } else { 0.0 };
         let (mut t, mut c, mut n) = (0.0, 0.0, 0usize);
@@ -215,8 +313,10 @@ impl Scorer for PairCache<'_> {
         let key = (image as u32, live.to_vec());
         let wants_sample =
             |o: &Observation| sample_at.is_some_and(|tau| o.target >= tau) && o.sample.is_none();
-        if let Some(obs) = self.observations.get(&key) {
+        let tick = self.tick;
+        if let Some((obs, used)) = self.observations.get_mut(&key) {
             if !wants_sample(obs) {
+                *used = tick;
                 self.stats.cache_hits += 1;
                 return Ok(obs.clone());
             }
@@ -231,7 +331,15 @@ impl Scorer for PairCache<'_> {
             self.stats.samples += (self.bank.len() - before) as u64;
         }
         let obs = Arc::new(obs);
-        self.observations.insert(key, obs.clone());
+        let bytes = Self::observation_bytes(live.len());
+        if self
+            .observations
+            .insert(key, (obs.clone(), self.tick))
+            .is_none()
+        {
+            self.bytes += bytes;
+        }
+        self.evict();
         Ok(obs)
     }
 

@@ -96,6 +96,7 @@ fn base_config(spec: &ExperimentSpec, site: &Site) -> SimConfig {
     let mut cfg = SimConfig::new(site.store.dim());
     cfg.seed = spec.seed;
     cfg.trials = spec.trials;
+    cfg.cache_bytes = spec.cache_bytes;
     cfg
 }
 

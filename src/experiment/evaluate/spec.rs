@@ -147,6 +147,10 @@ pub struct ExperimentSpec {
     /// The experiment file (absolute); not part of the experiment's identity.
     #[serde(skip)]
     pub path: PathBuf,
+    /// The simulator's cache cap in bytes (`--cache-mib`); it changes no result, so it is
+    /// not part of the experiment's identity either.
+    #[serde(skip)]
+    pub cache_bytes: usize,
 }
 
 /// Defaults of a synthetic `[[site]]`: the paper's geometry at ViT-S's dimension.
@@ -474,6 +478,7 @@ impl ExperimentSpec {
                 capacity,
             },
             path: path.to_path_buf(),
+            cache_bytes: crate::sim::DEFAULT_CACHE_MIB << 20,
         })
     }
 

@@ -1,0 +1,68 @@
+//! The simulator at scale: the pair-score cache's byte cap evicts and re-scores without
+//! changing a result, and a bad `--cache-mib` is refused with one line naming the flag.
+
+use crate::common::{reefscout, tempdir};
+use reefscout::report::csv::curves_csv;
+use reefscout::score::cpu::CpuEngine;
+use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
+use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
+
+fn run(cache_bytes: usize, species: usize) -> SpeciesRun {
+    let site = generate(&SyntheticSpec {
+        seed: 3,
+        dim: 32,
+        grid: 10,
+        patch_side: 9,
+        ..SyntheticSpec::new(SiteKind::Sparse)
+    })
+    .unwrap();
+    let mut cfg = SimConfig::new(32);
+    cfg.trials = 6;
+    cfg.cache_bytes = cache_bytes;
+    let hard = hard_substrate_blocks(&site, &cfg).unwrap();
+    run_species(&site, species, &hard, &CpuEngine::default(), &cfg, &|_| {}).unwrap()
+}
+
+#[test]
+fn a_tiny_cache_cap_gives_the_same_curves_paths_and_maps() {
+    for species in 0..3 {
+        let full = run(SimConfig::new(32).cache_bytes, species);
+        // About 20 pairs of 81 patches: far below one step's working set.
+        let tiny = run(8 << 10, species);
+        assert_eq!(full.stats.evicted, 0, "the default cap holds a small site");
+        assert!(
+            tiny.stats.evicted > 0,
+            "species {species}: the tiny cap evicts"
+        );
+        assert!(
+            tiny.stats.pairs_scored > full.stats.pairs_scored,
+            "species {species}: evicted pairs are scored again ({} vs {})",
+            tiny.stats.pairs_scored,
+            full.stats.pairs_scored
+        );
+        assert_eq!(curves_csv(&tiny.curves), curves_csv(&full.curves));
+        assert_eq!(tiny.paths, full.paths);
+        assert_eq!(tiny.maps, full.maps);
+        assert_eq!(tiny.context_sample, full.context_sample);
+        assert_eq!(tiny.stats.samples, full.stats.samples);
+    }
+}
+
+#[test]
+fn a_cache_cap_below_one_mib_is_refused_by_flag() {
+    let dir = tempdir();
+    let out = dir.path().join("out");
+    let o = reefscout(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--cache-mib",
+        "0",
+        "--no-imagery",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("--cache-mib"), "{err}");
+    assert!(!out.exists(), "refused before any work");
+}
