@@ -67,9 +67,9 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
             .and_then(GpuEngine::from_context)
         {
             Ok(engine) => Ok((Box::new(engine), None)),
-            // The fp32 engine: inside the simulator the AMX engine's wider re-decision band
-            // costs more than its GEMM saves (measured: demo 162 s on `cpu` against 44 s on
-            // `cpu-f32`), so `auto` keeps the faster one; `cpu` chooses AMX explicitly.
+            // The fp32 engine: inside the simulator the AMX engine's f32 re-check of its
+            // class maxima costs about what its GEMM saves (one protocol unit at d = 768:
+            // 496 s on `cpu`, 428 s on `cpu-f32`), so `auto` keeps fp32; `cpu` picks AMX.
             Err(e) => Ok((Box::new(CpuEngine::default()), Some(fallback_notice(&e)))),
         },
     }

@@ -58,3 +58,43 @@ pub fn redecide_patches(
     }
     out.redecided += near.len() as u32;
 }
+
+/// `Σ xᵢ²` in f64, summed in index order, as [`super::cosine_f64`] sums it.
+pub fn sq_norm_f64(x: &[f32]) -> f64 {
+    x.iter().fold(0.0f64, |acc, &a| acc + a as f64 * a as f64)
+}
+
+/// Rows per block of [`max_cosine_f64`]: independent sums, so the adds overlap.
+const ROWS_AT_ONCE: usize = 8;
+
+/// The largest f64 cosine of `x` (with `xx = sq_norm_f64(x)`) against the rows of `rows`
+/// (`[m, dim]`, with `qq[j] = sq_norm_f64(row j)`), or `None` for no rows. Each dot is summed
+/// in index order exactly as [`super::cosine_f64`] sums it, so every cosine, and the max, is
+/// bit-identical to it; several rows are summed at once, which is what makes it faster.
+pub fn max_cosine_f64(x: &[f32], xx: f64, rows: &[f32], qq: &[f64]) -> Option<f64> {
+    let dim = x.len();
+    let mut best: Option<f64> = None;
+    let mut j = 0;
+    while j < qq.len() {
+        let n = ROWS_AT_ONCE.min(qq.len() - j);
+        let mut acc = [0.0f64; ROWS_AT_ONCE];
+        let block = &rows[j * dim..(j + n) * dim];
+        for (i, &a) in x.iter().enumerate() {
+            let a = a as f64;
+            for (r, s) in acc.iter_mut().enumerate().take(n) {
+                *s += a * block[r * dim + i] as f64;
+            }
+        }
+        for (r, &xq) in acc.iter().enumerate().take(n) {
+            let q = qq[j + r];
+            let c = if xx == 0.0 || q == 0.0 {
+                0.0
+            } else {
+                xq / (xx.sqrt() * q.sqrt())
+            };
+            best = Some(best.map_or(c, |m: f64| m.max(c)));
+        }
+        j += n;
+    }
+    best
+}

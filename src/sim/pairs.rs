@@ -12,9 +12,10 @@
 //! never changes a class, a sample or a curve; only the counters of work done move.
 
 use super::RunStats;
-use crate::score::{
-    block_of_patch, decide, decide_exact, exact_class_scores, ExemplarSet, Job, ScoreEngine,
-};
+use crate::score::decide::{max_cosine_f64, sq_norm_f64};
+#[cfg(doc)]
+use crate::score::exact_class_scores;
+use crate::score::{block_of_patch, decide, decide_exact, ExemplarSet, Job, ScoreEngine};
 use crate::site::Site;
 use crate::survey::clicks::Clicks;
 use crate::survey::context::{SampleBank, SampleId};
@@ -51,6 +52,9 @@ pub struct PairCache<'a> {
     /// Bytes held by both caches, and their cap.
     bytes: usize,
     cap: usize,
+    /// Squared f64 norms of the target's and of each sample's exemplars (by id).
+    target_sq: Vec<f64>,
+    sample_sq: Vec<Vec<f64>>,
     /// Hard-substrate patches per sub-block, `[images, BLOCKS]`.
     hard: &'a [u32],
     block_of: Vec<u32>,
@@ -90,6 +94,11 @@ impl<'a> PairCache<'a> {
             .collect();
         let target_scores = engine.class_maxima(store, &jobs)?.concat();
         let side = crate::store::grid_side("site patches", store.patches())?;
+        let target_sq = target
+            .raw()
+            .chunks_exact(store.dim())
+            .map(sq_norm_f64)
+            .collect();
         Ok(Self {
             site,
             engine,
@@ -103,6 +112,8 @@ impl<'a> PairCache<'a> {
             tick: 0,
             bytes: 0,
             cap: usize::MAX,
+            target_sq,
+            sample_sq: Vec::new(),
             hard,
             block_of: block_of_patch(side, SPLIT),
             stats: RunStats::default(),
@@ -246,12 +257,26 @@ impl<'a> PairCache<'a> {
 
     /// The exact (f64) class of patch `x` against the target and a buffer of `live`
     /// samples: the context score is the max over the samples.
+    /// The f64 cosines are [`exact_class_scores`]'s bit for bit (see [`max_cosine_f64`]).
     fn redecide(&self, live: &[SampleId], x: &[f32]) -> u8 {
-        let mut classes: Vec<&ExemplarSet> = vec![&self.target];
-        classes.extend(live.iter().map(|&b| self.bank.set(b)));
-        let scores = exact_class_scores(x, &classes);
-        let context = scores[1..].iter().copied().fold(0.0f64, f64::max);
-        decide_exact(&[scores[0], context], &self.thresholds.as_vec()).0
+        let xx = sq_norm_f64(x);
+        let target = max_cosine_f64(x, xx, self.target.raw(), &self.target_sq).unwrap_or(0.0);
+        let context = live
+            .iter()
+            .filter_map(|&b| {
+                max_cosine_f64(x, xx, self.bank.set(b).raw(), &self.sample_sq[b as usize])
+            })
+            .fold(0.0f64, f64::max);
+        decide_exact(&[target, context], &self.thresholds.as_vec()).0
+    }
+
+    /// The squared f64 norms of every sample's exemplars, for the f64 re-decision.
+    fn ensure_sample_norms(&mut self) {
+        while self.sample_sq.len() < self.bank.len() {
+            let set = self.bank.set(self.sample_sq.len() as SampleId);
+            let sq = set.raw().chunks_exact(set.dim()).map(sq_norm_f64).collect();
+            self.sample_sq.push(sq);
+        }
     }
 
     /// The class of every patch of `image` for a buffer holding `live` samples (none: the
@@ -259,6 +284,7 @@ impl<'a> PairCache<'a> {
     fn classify(&mut self, live: &[SampleId], image: usize) -> Result<Vec<u8>> {
         let wanted: Vec<(SampleId, u32)> = live.iter().map(|&b| (b, image as u32)).collect();
         self.ensure_pairs(&wanted)?;
+        self.ensure_sample_norms();
         let store = &self.site.store;
         let p = store.patches();
         let sigma = self.thresholds.as_vec();

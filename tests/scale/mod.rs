@@ -2,8 +2,11 @@
 //! changing a result, and a bad `--cache-mib` is refused with one line naming the flag.
 
 use crate::common::{reefscout, tempdir};
+use rand::{Rng, SeedableRng};
 use reefscout::report::csv::curves_csv;
+use reefscout::score::cosine_f64;
 use reefscout::score::cpu::CpuEngine;
+use reefscout::score::decide::{max_cosine_f64, sq_norm_f64};
 use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
 
@@ -65,4 +68,38 @@ fn a_cache_cap_below_one_mib_is_refused_by_flag() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("--cache-mib"), "{err}");
     assert!(!out.exists(), "refused before any work");
+}
+
+/// The simulator's f64 re-decision sums several exemplars at once; every cosine must stay
+/// bit-identical to the reference's `cosine_f64`, so decisions do too.
+#[test]
+fn max_cosine_is_bit_identical_to_cosine_f64() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for (dim, m) in [(1usize, 1usize), (7, 3), (48, 8), (384, 25), (768, 17)] {
+        let x: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let mut rows: Vec<f32> = (0..m * dim)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect();
+        rows[..dim].iter_mut().for_each(|v| *v = 0.0); // a zero row: cosine 0
+        let qq: Vec<f64> = rows.chunks_exact(dim).map(sq_norm_f64).collect();
+        let cos: Vec<f64> = rows.chunks_exact(dim).map(|q| cosine_f64(&x, q)).collect();
+        let want = cos.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let got = max_cosine_f64(&x, sq_norm_f64(&x), &rows, &qq).unwrap();
+        assert_eq!(got.to_bits(), want.to_bits(), "dim {dim}, m {m}");
+        // Each row alone too, so a wrong row cannot hide behind the max.
+        for (j, &c) in cos.iter().enumerate() {
+            let one = max_cosine_f64(
+                &x,
+                sq_norm_f64(&x),
+                &rows[j * dim..(j + 1) * dim],
+                &qq[j..=j],
+            );
+            assert_eq!(
+                one.map(f64::to_bits),
+                Some(c.to_bits()),
+                "dim {dim}, row {j}"
+            );
+        }
+    }
+    assert_eq!(max_cosine_f64(&[1.0], 1.0, &[], &[]), None);
 }
