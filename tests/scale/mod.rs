@@ -68,6 +68,36 @@ fn a_cache_cap_below_one_mib_is_refused_by_flag() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("--cache-mib"), "{err}");
     assert!(!out.exists(), "refused before any work");
+    // simulate and evaluate refuse it the same way, before reading the site or the file's
+    // sites.
+    let exp = dir.path().join("exp.toml");
+    std::fs::write(
+        &exp,
+        "name = \"x\"\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\n",
+    )
+    .unwrap();
+    let out_s = out.to_str().unwrap();
+    for args in [
+        vec![
+            "simulate",
+            "--site",
+            "no-such-dir",
+            "--species",
+            "x",
+            "--out",
+            out_s,
+        ],
+        vec!["evaluate", exp.to_str().unwrap(), "--out", out_s],
+    ] {
+        let mut args = args;
+        args.extend(["--cache-mib", "0"]);
+        let o = reefscout(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains("--cache-mib"), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?}: refused before any work");
+    }
 }
 
 /// The simulator's f64 re-decision sums several exemplars at once; every cosine must stay
