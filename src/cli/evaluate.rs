@@ -31,6 +31,10 @@ pub struct EvaluateArgs {
     /// Scoring backend; overrides the file's `backend`.
     #[arg(long, value_enum)]
     pub backend: Option<BackendChoice>,
+    /// Memory cap of the simulator's pair-score cache per unit, in MiB (default 4096);
+    /// past it, scores are evicted and computed again when needed (same results).
+    #[arg(long, value_name = "N")]
+    pub cache_mib: Option<usize>,
     /// List the units, their count, the work in each and what is already done.
     #[arg(long)]
     pub plan: bool,
@@ -69,7 +73,10 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     let (Some(path), Some(out)) = (&args.experiment, &args.out) else {
         anyhow::bail!("give EXP.toml and --out DIR");
     };
-    let exp = Experiment::read(path)?;
+    let mut exp = Experiment::read(path)?;
+    if let Some(mib) = args.cache_mib {
+        exp.spec.cache_bytes = crate::sim::cache_bytes("--cache-mib", mib)?;
+    }
     if args.plan {
         return print_plan(&ev::plan(&exp.spec, out)?, args.json);
     }
