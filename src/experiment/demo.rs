@@ -222,6 +222,8 @@ pub fn write_outputs(cfg: &DemoConfig, out: &DemoOutput, dir: &Path) -> crate::R
         patches_per_image: cfg.sites.first().map_or(0, |s| s.patch_side * s.patch_side),
         imagery: out.imagery.clone(),
     };
+    // The grids first: `summary.json`, written last by `write_run_outputs`, marks the end.
+    crate::report::grid::write_run_grids(dir, &out.runs)?;
     write_run_outputs(
         dir,
         &out.runs,

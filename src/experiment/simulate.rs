@@ -110,6 +110,8 @@ pub fn write_outputs(
         exemplars: cfg.exemplars.as_ref().map(|p| p.display().to_string()),
     };
     let runs = std::slice::from_ref(run);
+    // The grids first: `summary.json`, written last by `write_run_outputs`, marks the end.
+    crate::report::grid::write_run_grids(&cfg.out, runs)?;
     write_run_outputs(
         &cfg.out,
         runs,

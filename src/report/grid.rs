@@ -102,7 +102,7 @@ fn title(r: &UnitRecord) -> String {
 
 /// The curves the paper shows together: the lawnmower and each signal once, with the
 /// method's (Running) buffer where the signal uses one.
-fn paper_set(curves: &[RewardCurve]) -> Vec<RewardCurve> {
+pub fn paper_set(curves: &[RewardCurve]) -> Vec<RewardCurve> {
     let mut out: Vec<RewardCurve> = Vec::new();
     for c in curves {
         match out
@@ -115,6 +115,81 @@ fn paper_set(curves: &[RewardCurve]) -> Vec<RewardCurve> {
         }
     }
     out
+}
+
+/// One site and species' curves under its panel title, for the reward figures.
+pub struct RunCurves {
+    pub title: String,
+    pub curves: Vec<RewardCurve>,
+}
+
+/// The reward figure, drawn alike by `evaluate`, `demo` and `simulate`: one panel per site
+/// and species, `cols` to a row, each with the lawnmower and each signal once (the Running
+/// buffer where the signal uses one, as the paper's reward figure) over ±1σ bands.
+pub fn write_reward_grid(path: &Path, runs: &[RunCurves], cols: usize) -> crate::Result<()> {
+    let panels: Vec<Panel> = runs
+        .iter()
+        .map(|r| Panel::new(r.title.clone(), paper_set(&r.curves)))
+        .collect();
+    write_panels(path, &panels, cols)
+}
+
+/// Fixed (dashed) against Running (solid) for EC and Target+EC, one panel per site and
+/// species (the paper's Fixed-versus-Running figure). Writes nothing and returns false
+/// where no run has such a curve.
+pub fn write_fixed_vs_running(path: &Path, runs: &[RunCurves], cols: usize) -> crate::Result<bool> {
+    let panels: Vec<Panel> = runs
+        .iter()
+        .map(|r| {
+            let curves = r
+                .curves
+                .iter()
+                .filter(|c| {
+                    let name = c.policy.policy_name();
+                    (name == "target+ec" || name == "ec") && c.policy.context.is_some()
+                })
+                .cloned()
+                .collect();
+            Panel::new(format!("{}: Fixed vs Running", r.title), curves)
+        })
+        .collect();
+    if panels.iter().all(|p| p.curves.is_empty()) {
+        return Ok(false);
+    }
+    write_panels(path, &panels, cols)?;
+    Ok(true)
+}
+
+/// Panels per row for runs in site order: the species count of the first site.
+pub fn species_columns(runs: &[crate::sim::SpeciesRun]) -> usize {
+    runs.iter()
+        .filter(|r| runs.first().is_some_and(|f| f.site == r.site))
+        .count()
+        .max(1)
+}
+
+/// Writes the reward grid and the Fixed-versus-Running figure of a run of surveys
+/// (`demo`, `simulate`), as `evaluate` draws them; returns the files written.
+pub fn write_run_grids(dir: &Path, runs: &[crate::sim::SpeciesRun]) -> crate::Result<Vec<String>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("create directory", dir, e))?;
+    let groups: Vec<RunCurves> = runs
+        .iter()
+        .map(|r| RunCurves {
+            title: super::run_title(r),
+            curves: r.curves.clone(),
+        })
+        .collect();
+    let cols = species_columns(runs);
+    let mut written = Vec::new();
+    if groups.is_empty() {
+        return Ok(written);
+    }
+    write_reward_grid(&dir.join("reward_grid.png"), &groups, cols)?;
+    written.push("reward_grid.png".to_string());
+    if write_fixed_vs_running(&dir.join("fixed_vs_running.png"), &groups, cols)? {
+        written.push("fixed_vs_running.png".to_string());
+    }
+    Ok(written)
 }
 
 /// Writes every evaluation figure into `dir` and returns their file names.
@@ -130,11 +205,16 @@ pub fn write_evaluation_figures(dir: &Path, records: &[UnitRecord]) -> crate::Re
         .count();
     let cols = species_per_site.max(1);
 
-    let panels: Vec<Panel> = bases
+    let groups: Vec<RunCurves> = bases
         .iter()
-        .map(|r| Ok(Panel::new(title(r), paper_set(&r.reward_curves()?))))
+        .map(|r| {
+            Ok(RunCurves {
+                title: title(r),
+                curves: r.reward_curves()?,
+            })
+        })
         .collect::<crate::Result<_>>()?;
-    write_panels(&dir.join("reward_grid.png"), &panels, cols)?;
+    write_reward_grid(&dir.join("reward_grid.png"), &groups, cols)?;
     written.push("reward_grid.png".to_string());
 
     // Target+EC (Running where present) under each initial image.
@@ -166,26 +246,7 @@ pub fn write_evaluation_figures(dir: &Path, records: &[UnitRecord]) -> crate::Re
         written.push("sensitivity.png".to_string());
     }
 
-    // Fixed (dashed) against Running (solid) for each signal that uses the buffer.
-    let fr: Vec<Panel> = bases
-        .iter()
-        .map(|r| {
-            let curves = r
-                .reward_curves()?
-                .into_iter()
-                .filter(|c| {
-                    let name = c.policy.policy_name();
-                    (name == "target+ec" || name == "ec") && c.policy.context.is_some()
-                })
-                .collect();
-            Ok(Panel::new(
-                format!("{}: Fixed vs Running", title(r)),
-                curves,
-            ))
-        })
-        .collect::<crate::Result<_>>()?;
-    if fr.iter().any(|p| !p.curves.is_empty()) {
-        write_panels(&dir.join("fixed_vs_running.png"), &fr, cols)?;
+    if write_fixed_vs_running(&dir.join("fixed_vs_running.png"), &groups, cols)? {
         written.push("fixed_vs_running.png".to_string());
     }
 

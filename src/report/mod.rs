@@ -13,15 +13,20 @@ use std::path::Path;
 
 pub use crate::util::atomic::write_atomic;
 
-/// Writes one run's figures into `dir`: `reward_<site>_<species>.png`, and the heatmap and
-/// scatter of [`heatmap::write_cell_figures`]. Returns the scatter's fit.
+/// Writes one run's figures into `dir`: `reward_<site>_<species>.png` (one panel of
+/// [`grid::write_reward_grid`], drawn as `evaluate` draws it), and the heatmap and scatter
+/// of [`heatmap::write_cell_figures`]. Returns the scatter's fit.
 pub fn write_run_figures(
     dir: &Path,
     run: &crate::sim::SpeciesRun,
     thumbnail: Option<&image::RgbImage>,
 ) -> crate::Result<Option<heatmap::Fit>> {
     let path = dir.join(format!("reward_{}_{}.png", run.site, run.species));
-    plot::write_reward_plot(&path, &run.curves, &run_title(run))?;
+    let panel = grid::RunCurves {
+        title: run_title(run),
+        curves: run.curves.clone(),
+    };
+    grid::write_reward_grid(&path, std::slice::from_ref(&panel), 1)?;
     heatmap::write_cell_figures(dir, run, thumbnail)
 }
 

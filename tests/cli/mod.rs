@@ -202,6 +202,16 @@ fn demo_writes_summary_json_and_pngs() {
             .join("rendered-sparse/site/embeddings.safetensors")
             .is_file());
     }
+    // The reward figures are evaluate's panels: a row per site, a column per species.
+    let panel = image::open(out.join("reward_sparse_gorgonia.png")).unwrap();
+    for grid in ["reward_grid.png", "fixed_vs_running.png"] {
+        let g = image::open(out.join(grid)).unwrap();
+        assert_eq!(
+            (g.width(), g.height()),
+            (3 * panel.width(), sites.len() as u32 * panel.height()),
+            "{grid}"
+        );
+    }
     // No temp files are left behind by the atomic writes.
     let names: Vec<String> = std::fs::read_dir(out)
         .unwrap()

@@ -692,3 +692,72 @@ fn greedy_on_a_one_cell_grid_stays_put() {
         assert_eq!(next, here);
     }
 }
+
+#[test]
+fn reward_figures_show_the_papers_set_of_policies_in_evaluates_panels() {
+    use reefscout::report::grid::{
+        paper_set, write_fixed_vs_running, write_reward_grid, RunCurves,
+    };
+    use reefscout::sim::curves::{RewardCurve, TIME_POINTS};
+    use reefscout::survey::policy::Policy;
+    let curve = |policy, level: f64| RewardCurve {
+        site: "sparse".into(),
+        species: "gorgonia".into(),
+        policy,
+        mean_pct: (0..TIME_POINTS)
+            .map(|t| (t as f64 * level).min(100.0))
+            .collect(),
+        std_pct: vec![3.0; TIME_POINTS],
+        trials: 5,
+    };
+    let mut all: Vec<RewardCurve> = Policy::paper()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| curve(p.id, 0.5 + i as f64 / 10.0))
+        .collect();
+    all.push(curve(
+        reefscout::survey::policy::parse_policy("p", "ec:running-novel")
+            .unwrap()
+            .id,
+        1.0,
+    ));
+    // The lawnmower and each of the five signals once, with the Running buffer.
+    let shown = paper_set(&all);
+    let names: Vec<String> = shown.iter().map(|c| c.policy.to_string()).collect();
+    assert_eq!(
+        names,
+        [
+            "lawnmower",
+            "target:running",
+            "ec:running",
+            "target+ec:running",
+            "segmentation",
+            "segmentation+target:running"
+        ]
+    );
+    // One panel per site and species, `cols` to a row.
+    let dir = crate::common::tempdir();
+    let runs: Vec<RunCurves> = (0..4)
+        .map(|i| RunCurves {
+            title: format!("panel {i}"),
+            curves: all.clone(),
+        })
+        .collect();
+    let path = dir.path().join("grid.png");
+    write_reward_grid(&path, &runs, 2).unwrap();
+    let one = image::open(&path).unwrap();
+    write_reward_grid(&path, &runs[..1], 1).unwrap();
+    let single = image::open(&path).unwrap();
+    assert_eq!(
+        (one.width(), one.height()),
+        (2 * single.width(), 2 * single.height())
+    );
+    assert!(write_fixed_vs_running(&path, &runs, 2).unwrap());
+    let lawnmower_only = [RunCurves {
+        title: "none".into(),
+        curves: vec![all[0].clone()],
+    }];
+    let none = dir.path().join("none.png");
+    assert!(!write_fixed_vs_running(&none, &lawnmower_only, 1).unwrap());
+    assert!(!none.exists());
+}
