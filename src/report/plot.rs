@@ -15,6 +15,7 @@ use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle, RGBColor};
 
 use crate::sim::curves::RewardCurve;
+use crate::survey::context::ContextMode;
 use crate::survey::policy::PolicyId;
 use crate::Error;
 
@@ -81,7 +82,7 @@ fn render_error(e: impl std::fmt::Display) -> Error {
 /// Draws `curves` (normally those of one site and species) as a 900×600 PNG: x is time as a
 /// percent of the lawnmower's length, y the percent of target sampled, both 0–100. Each curve
 /// is a line over a ±1σ band in its policy's colour; `fixed` context buffers are dashed,
-/// `running` and context-free policies solid. Returns the encoded PNG.
+/// `running` and context-free policies solid, the study variants of `running` dotted. Returns the encoded PNG.
 ///
 /// Fails if a curve holds a non-finite value or its mean and std lengths differ.
 pub fn reward_plot_png(curves: &[RewardCurve], title: &str) -> crate::Result<Vec<u8>> {
@@ -209,24 +210,32 @@ pub(crate) fn draw_named(
             .enumerate()
             .map(|(t, &m)| (t as f64, clamp(m)))
             .collect();
-        let dashed = c.policy.context == Some(crate::survey::context::ContextMode::Fixed);
+        // Fixed dashed, Running solid, the study variants of Running dotted.
+        let dash = match c.policy.context {
+            Some(ContextMode::Fixed) => Some((9, 6)),
+            Some(ContextMode::RunningNovel | ContextMode::RunningKeep) => Some((3, 4)),
+            _ => None,
+        };
         let style = colour.stroke_width(if c.policy == PolicyId::LAWNMOWER {
             2
         } else {
             3
         });
-        let drawn = if dashed {
-            chart.draw_series(DashedLineSeries::new(points, 9, 6, style))?
-        } else {
-            chart.draw_series(LineSeries::new(points, style))?
+        let drawn = match dash {
+            Some((on, off)) => chart.draw_series(DashedLineSeries::new(points, on, off, style))?,
+            None => chart.draw_series(LineSeries::new(points, style))?,
         };
-        // The legend swatch: two segments, touching for solid lines and apart for dashed.
-        let gap = if dashed { 5 } else { 0 };
+        // The legend swatch: three segments, touching for solid lines, apart for dashed
+        // (two long) and dotted (three short) ones.
+        let segments: [(i32, i32); 3] = match dash {
+            None => [(0, 8), (8, 16), (16, 24)],
+            Some((9, _)) => [(0, 11), (16, 27), (27, 27)],
+            Some(_) => [(0, 5), (10, 15), (20, 25)],
+        };
         drawn.label(name.clone()).legend(move |(x, y)| {
             let style = colour.stroke_width(3);
-            EmptyElement::at((x, y))
-                + PathElement::new(vec![(0, 0), (12, 0)], style)
-                + PathElement::new(vec![(12 + gap, 0), (24 + gap, 0)], style)
+            let seg = |(a, b): (i32, i32)| PathElement::new(vec![(a, 0), (b, 0)], style);
+            EmptyElement::at((x, y)) + seg(segments[0]) + seg(segments[1]) + seg(segments[2])
         });
     }
 

@@ -45,6 +45,18 @@ pub fn simulate_clicks<R: Rng>(
     params: &ClickParams,
     rng: &mut R,
 ) -> Result<Clicks> {
+    simulate_clicks_among(site, species, params, |_| true, rng)
+}
+
+/// [`simulate_clicks`] among the images that `allowed` admits (an experiment's region of
+/// initial images); with every image allowed it is exactly [`simulate_clicks`].
+pub fn simulate_clicks_among<R: Rng>(
+    site: &Site,
+    species: usize,
+    params: &ClickParams,
+    allowed: impl Fn(usize) -> bool,
+    rng: &mut R,
+) -> Result<Clicks> {
     let clickable = |i: usize| -> Vec<usize> {
         (0..site.store.patches())
             .filter(|&q| site.cover(i, q, species) >= params.min_cover)
@@ -52,7 +64,7 @@ pub fn simulate_clicks<R: Rng>(
     };
     let ranked: Vec<usize> = richest_images(site, species)
         .into_iter()
-        .filter(|&i| !clickable(i).is_empty())
+        .filter(|&i| allowed(i) && !clickable(i).is_empty())
         .take(params.richest.max(1))
         .collect();
     if ranked.is_empty() {

@@ -1,6 +1,9 @@
 //! The environment-context buffer (Eq. 9–11): a bounded FIFO of *samples*, each the K
 //! non-target patches of one image: the initial sample from the target image and, when
-//! running, one from every observation that scores strongly for the target.
+//! running, one from every observation that scores strongly for the target. Beside the
+//! paper's rule, two variants its text allows ("alternative buffer update strategies"),
+//! as options for the studies: push only from an image not sampled before, and never
+//! evict the initial sample.
 
 use crate::score::ExemplarSet;
 use crate::util::seeds::Key;
@@ -19,16 +22,42 @@ pub enum ContextMode {
     /// Initialised from the target image and never updated.
     Fixed,
     /// Initialised the same way, then K patches pushed after each observation with
-    /// Φ_target ≥ τ, FIFO to M.
+    /// Φ_target ≥ τ, FIFO to M (the paper's rule).
     Running,
+    /// As Running, but an image already sampled in this survey is not sampled again
+    /// (a revisit, or the clicked image, is not a new sighting of the target).
+    RunningNovel,
+    /// As Running, but the FIFO never evicts the initial sample: pushes cycle through the
+    /// other M/K − 1 slots.
+    RunningKeep,
 }
 
 impl ContextMode {
+    /// Every mode, in `--policies` order.
+    pub const ALL: [ContextMode; 4] = [
+        ContextMode::Fixed,
+        ContextMode::Running,
+        ContextMode::RunningNovel,
+        ContextMode::RunningKeep,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             ContextMode::Fixed => "fixed",
             ContextMode::Running => "running",
+            ContextMode::RunningNovel => "running-novel",
+            ContextMode::RunningKeep => "running-keep",
         }
+    }
+
+    /// The mode named `name` in `--policies` and `curves.csv`.
+    pub fn from_name(name: &str) -> Option<ContextMode> {
+        Self::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether the buffer is updated during the survey.
+    pub fn updates(self) -> bool {
+        self != ContextMode::Fixed
     }
 }
 
@@ -87,6 +116,8 @@ pub type SampleId = u32;
 pub struct ContextBuffer {
     capacity: usize,
     samples: VecDeque<SampleId>,
+    /// The initial sample (the front) is never evicted.
+    keep_initial: bool,
 }
 
 impl ContextBuffer {
@@ -95,15 +126,29 @@ impl ContextBuffer {
         Self {
             capacity: (params.capacity / params.k).max(1),
             samples: VecDeque::from([initial]),
+            keep_initial: false,
         }
     }
 
-    /// Pushes a sample, dropping the oldest beyond capacity; returns the one dropped.
+    /// The same buffer, whose FIFO never evicts the initial sample.
+    pub fn keeping_initial(mut self) -> Self {
+        self.keep_initial = true;
+        self
+    }
+
+    /// Pushes a sample, dropping the oldest beyond capacity (the oldest after the initial
+    /// one where it is kept); returns the one dropped.
     pub fn push(&mut self, sample: SampleId) -> Option<SampleId> {
         self.samples.push_back(sample);
-        (self.samples.len() > self.capacity)
-            .then(|| self.samples.pop_front())
-            .flatten()
+        if self.samples.len() <= self.capacity {
+            return None;
+        }
+        match (self.keep_initial, self.capacity) {
+            (false, _) => self.samples.pop_front(),
+            // M = K with the initial sample kept: nothing else fits.
+            (true, 1) => self.samples.pop_back(),
+            (true, _) => self.samples.remove(1),
+        }
     }
 
     /// The live samples, oldest first.

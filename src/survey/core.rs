@@ -10,6 +10,7 @@ use super::scorer::Scorer;
 use crate::site::{Cell, Grid};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
+use std::collections::HashSet;
 
 /// The survey's settings beyond the policy. Defaults follow the paper.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,6 +63,8 @@ pub struct Survey {
     here: Cell,
     rng: ChaCha8Rng,
     steps: usize,
+    /// Images this survey took a sample from (for the `running-novel` rule).
+    sampled: HashSet<usize>,
 }
 
 impl Survey {
@@ -83,17 +86,23 @@ impl Survey {
                 format!("outside the {}×{} grid", grid.rows, grid.cols),
             ));
         }
+        let buffer = ContextBuffer::new(&params.context, initial);
+        let buffer = match policy.id.context {
+            Some(ContextMode::RunningKeep) => buffer.keeping_initial(),
+            _ => buffer,
+        };
         Ok(Self {
             policy: policy.id,
             params,
             uses_signal: policy.planner.uses_signal(),
-            buffer: ContextBuffer::new(&params.context, initial),
+            buffer,
             planner: policy.planner.build(&grid, params.stuck),
             visited: vec![false; grid.cells()],
             grid,
             here: start,
             rng,
             steps: 0,
+            sampled: HashSet::new(),
         })
     }
 
@@ -132,7 +141,10 @@ impl Survey {
         let here = self.here;
         let index = self.grid.index(here);
         self.visited[index] = true;
-        let running = self.policy.context == Some(ContextMode::Running);
+        let mode = self.policy.context;
+        // The running-novel rule does not ask a sampled image for a second sample.
+        let running = mode.is_some_and(ContextMode::updates)
+            && !(mode == Some(ContextMode::RunningNovel) && self.sampled.contains(&image));
         let obs = if self.uses_classes() {
             let live = self.buffer.live();
             let tau = running.then_some(self.params.context.tau);
@@ -144,6 +156,7 @@ impl Survey {
         let pushed = match obs.as_ref().and_then(|o| o.sample).filter(|_| running) {
             Some(sample) => {
                 self.buffer.push(sample);
+                self.sampled.insert(image);
                 true
             }
             None => false,

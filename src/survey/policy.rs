@@ -130,7 +130,8 @@ impl PolicyId {
         }
     }
 
-    /// `curves.csv`'s `context` column: `fixed`, `running` or `none`.
+    /// `curves.csv`'s `context` column: `fixed`, `running` (`running-novel` and
+    /// `running-keep` for the study variants) or `none`.
     pub fn context_name(&self) -> &'static str {
         self.context.map_or("none", |c| c.name())
     }
@@ -226,9 +227,12 @@ fn modes_of(
         (false, None) => Ok(vec![None]),
         (false, Some(_)) => Err(format!("{} does not use a context buffer", signal.name())),
         (true, None) => Ok(vec![Some(ContextMode::Fixed), Some(ContextMode::Running)]),
-        (true, Some("fixed")) => Ok(vec![Some(ContextMode::Fixed)]),
-        (true, Some("running")) => Ok(vec![Some(ContextMode::Running)]),
-        (true, Some(_)) => Err("the buffer mode must be `fixed` or `running`".into()),
+        (true, Some(m)) => match ContextMode::from_name(m) {
+            Some(mode) => Ok(vec![Some(mode)]),
+            None => {
+                Err("the buffer mode must be `fixed` or `running` (or a study variant: `running-novel`, `running-keep`)".into())
+            }
+        },
     }
 }
 

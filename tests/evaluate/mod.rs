@@ -395,3 +395,44 @@ fn a_dir_from_another_experiment_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn initial_cols_restricts_the_initial_images_and_is_validated() {
+    let base = "name = \"cols\"\ntrials = 1\ninitial_images = 2\npolicies = [\"target:fixed\"]\n\n[[site]]\nname = \"drift\"\nsynthetic = \"drift\"\ndim = 16\ngrid = 10\npatch_side = 9\n";
+    for (cols, needles) in [
+        ("[5, 2]", &["line 12", "site.initial_cols", "exceeds"][..]),
+        ("[0, 10]", &["line 12", "site.initial_cols", "outside"][..]),
+        (
+            "[3]",
+            &["line 12", "site.initial_cols", "[first, last]"][..],
+        ),
+    ] {
+        let err = refused(&format!("{base}initial_cols = {cols}\n"), None);
+        for n in needles {
+            assert!(err.contains(n), "{cols}: {err:?} lacks {n:?}");
+        }
+    }
+    // Both initial images of every species lie in the west (one image per cell there).
+    let dir = tempdir();
+    let exp = write_exp(dir.path(), &format!("{base}initial_cols = [0, 3]\n"));
+    let out = dir.path().join("out");
+    ok(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let units = units_in(&out);
+    assert_eq!(units.len(), 6, "{units:?}");
+    for u in units {
+        let rec: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("units").join(&u).join("unit.json")).unwrap(),
+        )
+        .unwrap();
+        let image = rec["clicks_image"].as_u64().unwrap() as usize;
+        assert!(
+            image % 10 <= 3,
+            "{u}: initial image {image} lies east of column 3"
+        );
+    }
+}

@@ -93,6 +93,8 @@ fn one_survey_through_the_direct_scorer_replays_each_lockstep_trial() {
         "lookahead:target+ec:running",
         "gp-ucb:target",
         "gp-ucb:target+ec:fixed",
+        "ec:running-novel",
+        "target+ec:running-keep",
     ];
     let more = reefscout::survey::policy::parse_policies(&extra.map(String::from)).unwrap();
     cfg.policies.extend(more.into_iter().skip(1));

@@ -429,3 +429,115 @@ fn a_short_initial_context_sample_is_reported() {
         "{notice}"
     );
 }
+
+#[test]
+fn a_buffer_keeping_the_initial_sample_evicts_the_oldest_after_it() {
+    let p = ContextParams {
+        k: 2,
+        capacity: 6,
+        tau: 5,
+    };
+    let mut buf = ContextBuffer::new(&p, 0).keeping_initial();
+    assert_eq!((buf.push(1), buf.push(2)), (None, None));
+    assert_eq!(buf.push(3), Some(1));
+    assert_eq!(buf.push(4), Some(2));
+    assert_eq!(buf.live(), vec![0, 3, 4]);
+    // M = K: the initial sample fills the buffer and stays.
+    let one = ContextParams {
+        k: 2,
+        capacity: 2,
+        tau: 5,
+    };
+    let mut buf = ContextBuffer::new(&one, 7).keeping_initial();
+    assert_eq!(buf.push(8), Some(8));
+    assert_eq!(buf.live(), vec![7]);
+}
+
+/// A scorer whose every observation has Φ_target = 10 and yields the sample `100 + image`.
+struct AlwaysTarget;
+
+impl reefscout::survey::scorer::Scorer for AlwaysTarget {
+    fn observe(
+        &mut self,
+        image: usize,
+        _live: &[u32],
+        sample_at: Option<u32>,
+    ) -> reefscout::Result<std::sync::Arc<reefscout::survey::scorer::Observation>> {
+        Ok(std::sync::Arc::new(
+            reefscout::survey::scorer::Observation {
+                blocks: [[0; 2]; 9],
+                target: 10,
+                context: 0,
+                sample: sample_at.filter(|&t| t <= 10).map(|_| 100 + image as u32),
+            },
+        ))
+    }
+}
+
+#[test]
+fn study_buffer_variants_follow_their_rules_and_the_default_is_the_papers() {
+    use rand::SeedableRng;
+    use reefscout::survey::context::ContextMode;
+    use reefscout::survey::policy::{parse_policies, parse_policy, PolicyId};
+    use reefscout::survey::{Survey, SurveyParams};
+    // Names: parsed, written and read back; a bare signal still means Fixed and Running.
+    for (item, mode) in [
+        ("ec:running-novel", ContextMode::RunningNovel),
+        ("target+ec:running-keep", ContextMode::RunningKeep),
+        (
+            "lookahead:target+ec:running-novel",
+            ContextMode::RunningNovel,
+        ),
+    ] {
+        let p = parse_policy("--policy", item).unwrap();
+        assert_eq!(p.id.context, Some(mode));
+        assert_eq!(p.id.to_string(), item);
+        assert_eq!(
+            PolicyId::from_columns(&p.id.policy_name(), p.id.context_name()).unwrap(),
+            p.id
+        );
+    }
+    let both = parse_policies(&["ec".to_string()]).unwrap();
+    let modes: Vec<_> = both.iter().skip(1).map(|p| p.id.context).collect();
+    assert_eq!(
+        modes,
+        vec![Some(ContextMode::Fixed), Some(ContextMode::Running)]
+    );
+    let err = parse_policy("--policy", "ec:runing")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("running-novel") && err.contains("ec:runing"),
+        "{err}"
+    );
+
+    // On a 1×1 grid every step re-observes the same image: Running pushes it every time,
+    // running-novel once; running-keep keeps the initial sample however many pushes come.
+    let grid = reefscout::site::Grid {
+        rows: 1,
+        cols: 1,
+        cell_m: 1.0,
+    };
+    let params = SurveyParams {
+        context: ContextParams {
+            k: 1,
+            capacity: 3,
+            tau: 5,
+        },
+        ..SurveyParams::default()
+    };
+    let here = reefscout::site::Cell { row: 0, col: 0 };
+    let pushes = |item: &str| {
+        let policy = parse_policy("--policy", item).unwrap();
+        let rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut s = Survey::new(grid, here, &policy, params, 0, rng).unwrap();
+        let n = (0..4)
+            .filter(|_| s.observe(&mut AlwaysTarget, 3).unwrap().pushed)
+            .count();
+        (n, s.live())
+    };
+    assert_eq!(pushes("ec:running"), (4, vec![103, 103, 103]));
+    assert_eq!(pushes("ec:running-novel"), (1, vec![0, 103]));
+    assert_eq!(pushes("ec:running-keep"), (4, vec![0, 103, 103]));
+    assert_eq!(pushes("ec:fixed"), (0, vec![0]));
+}

@@ -6,7 +6,7 @@
 use super::spec::{ExperimentSpec, SiteSource, SiteSpec};
 use super::units::Unit;
 use crate::score::{ScoreEngine, ScoreParams};
-use crate::sim::clicks::{simulate_clicks, ClickParams};
+use crate::sim::clicks::{simulate_clicks_among, ClickParams};
 use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
 use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use crate::site::Site;
@@ -125,7 +125,30 @@ pub fn initial_clicks(
     }
     let key = Key::new(spec.seed, &site.name, name);
     let params = ClickParams::default();
-    let first = simulate_clicks(site, species, &params, &mut key.rng("clicks", 0))?;
+    // `initial_cols`: only the candidate images of cells in those columns.
+    let allowed: Option<Vec<bool>> = site_spec.initial_cols.map(|[lo, hi]| {
+        let mut ok = vec![false; site.store.images()];
+        for cell in 0..site.grid.cells() {
+            if (lo..=hi).contains(&site.grid.cell(cell).col) {
+                ok[site.candidate[cell]] = true;
+            }
+        }
+        ok
+    });
+    if let (Some(ok), Some([lo, hi])) = (&allowed, site_spec.initial_cols) {
+        let p = site.store.patches();
+        let holds = |i: usize| (0..p).any(|q| site.cover(i, q, species) >= params.min_cover);
+        if !(0..ok.len()).any(|i| ok[i] && holds(i)) {
+            return Err(spec.site_error(
+                site_spec,
+                "site.initial_cols",
+                None,
+                format!("no image in columns {lo}..={hi} holds clickable {name}"),
+            ));
+        }
+    }
+    let admit = |i: usize| allowed.as_ref().is_none_or(|ok| ok[i]);
+    let first = simulate_clicks_among(site, species, &params, admit, &mut key.rng("clicks", 0))?;
     if init == 0 {
         return Ok(first);
     }
@@ -138,7 +161,7 @@ pub fn initial_clicks(
         let mut rng = key.rng("clicks", i as u64);
         let mut next = None;
         for _ in 0..10_000 {
-            let c = simulate_clicks(site, species, &wide, &mut rng)?;
+            let c = simulate_clicks_among(site, species, &wide, admit, &mut rng)?;
             if chosen.iter().all(|o| o.image != c.image) {
                 next = Some(c);
                 break;

@@ -76,6 +76,8 @@ struct SiteToml {
     species: Option<Spanned<Vec<Spanned<String>>>>,
     #[serde(default)]
     clicks: Option<Spanned<BTreeMap<String, Spanned<Vec<String>>>>>,
+    #[serde(default)]
+    initial_cols: Option<Spanned<Vec<usize>>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -113,6 +115,10 @@ pub struct SiteSpec {
     pub species: Option<Vec<String>>,
     /// Per species, the operator's clicks files (absolute): that species' initial images.
     pub clicks: BTreeMap<String, Vec<PathBuf>>,
+    /// Simulated initial images only from the candidate images of cells whose column lies
+    /// in `[first, last]` (0-based, col 0 west), e.g. the west of `drift`; `None`: anywhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_cols: Option<[usize; 2]>,
     /// The file's line of this `[[site]]`, for errors found when the site is loaded.
     #[serde(skip)]
     pub line: usize,
@@ -401,11 +407,47 @@ impl ExperimentSpec {
                     clicks.insert(sp, paths);
                 }
             }
+            let initial_cols = match s.initial_cols {
+                None => None,
+                Some(v) => {
+                    let vspan = v.span();
+                    let bad = |why: String| cx.err(&vspan, "site.initial_cols", why);
+                    let cols = match v.get_ref().as_slice() {
+                        &[a, b] if a <= b => [a, b],
+                        &[a, b] => {
+                            return Err(bad(format!(
+                                "[{a}, {b}]: the first column exceeds the last"
+                            )))
+                        }
+                        other => {
+                            return Err(bad(format!(
+                                "{other:?}: give [first, last], two 0-based grid columns"
+                            )))
+                        }
+                    };
+                    match &source {
+                        SiteSource::Synthetic { grid, .. } if cols[1] >= *grid => {
+                            return Err(bad(format!(
+                                "column {} lies outside the {grid}-column grid",
+                                cols[1]
+                            )))
+                        }
+                        _ => {}
+                    }
+                    if !clicks.is_empty() {
+                        return Err(bad(
+                            "applies to simulated clicks; this site gives clicks files".into(),
+                        ));
+                    }
+                    Some(cols)
+                }
+            };
             sites.push(SiteSpec {
                 name: site_name,
                 source,
                 species,
                 clicks,
+                initial_cols,
                 line: cx.line(&span),
                 species_lines,
             });
