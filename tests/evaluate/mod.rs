@@ -412,9 +412,10 @@ fn initial_cols_restricts_the_initial_images_and_is_validated() {
             assert!(err.contains(n), "{cols}: {err:?} lacks {n:?}");
         }
     }
-    // Both initial images of every species lie in the west (one image per cell there).
+    // Both initial images of every species lie in columns 0–6 (one image per cell here);
+    // without the key, three of the six lie in column 8.
     let dir = tempdir();
-    let exp = write_exp(dir.path(), &format!("{base}initial_cols = [0, 3]\n"));
+    let exp = write_exp(dir.path(), &format!("{base}initial_cols = [0, 6]\n"));
     let out = dir.path().join("out");
     ok(&[
         "evaluate",
@@ -431,8 +432,8 @@ fn initial_cols_restricts_the_initial_images_and_is_validated() {
         .unwrap();
         let image = rec["clicks_image"].as_u64().unwrap() as usize;
         assert!(
-            image % 10 <= 3,
-            "{u}: initial image {image} lies east of column 3"
+            image % 10 <= 6,
+            "{u}: initial image {image} lies east of column 6"
         );
     }
 }
