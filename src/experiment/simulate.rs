@@ -166,7 +166,7 @@ pub fn write_outputs(
     };
     let runs = std::slice::from_ref(run);
     // The grids first: `summary.json`, written last by `write_run_outputs`, marks the end.
-    crate::report::grid::write_run_grids(&cfg.out, runs)?;
+    crate::report::grid::write_run_grids(folder.path(), runs)?;
     write_run_outputs(
         folder.path(),
         runs,
