@@ -26,7 +26,7 @@ pub fn check_output<'a>(
             out.display(),
             format!(
                 "is {}, not a regular file; name a store file",
-                crate::embed::preprocess::file_kind(&meta)
+                crate::util::paths::file_kind(&meta)
             ),
         ));
     }

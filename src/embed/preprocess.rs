@@ -67,7 +67,10 @@ pub fn check_regular_file(path: &Path, what: &str, max_bytes: u64) -> Result<u64
     if !meta.is_file() {
         return Err(Error::format(
             path,
-            format!("{what} is not a regular file (it is {})", file_kind(&meta)),
+            format!(
+                "{what} is not a regular file (it is {})",
+                crate::util::paths::file_kind(&meta)
+            ),
         ));
     }
     if meta.len() > max_bytes {
@@ -81,29 +84,6 @@ pub fn check_regular_file(path: &Path, what: &str, max_bytes: u64) -> Result<u64
         ));
     }
     Ok(meta.len())
-}
-
-/// "a directory", "a FIFO", … for messages.
-pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
-    use std::os::unix::fs::FileTypeExt;
-    let t = meta.file_type();
-    if t.is_dir() {
-        "a directory"
-    } else if t.is_fifo() {
-        "a FIFO"
-    } else if t.is_char_device() {
-        "a character device"
-    } else if t.is_block_device() {
-        "a block device"
-    } else if t.is_socket() {
-        "a socket"
-    } else if t.is_symlink() {
-        "a symbolic link"
-    } else if t.is_file() {
-        "a regular file"
-    } else {
-        "not a file"
-    }
 }
 
 /// Refuses a header whose claimed size would need more than [`MAX_DECODED_BYTES`] once

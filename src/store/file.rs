@@ -610,7 +610,7 @@ impl PartialStore {
                     &partial,
                     format!(
                         "is {}, not a regular file; remove it to write the store",
-                        crate::embed::preprocess::file_kind(&m)
+                        crate::util::paths::file_kind(&m)
                     ),
                 ));
             }

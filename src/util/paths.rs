@@ -36,8 +36,8 @@ pub fn resolve(path: &Path) -> PathBuf {
     out
 }
 
-/// What a path names, for messages.
-fn kind(meta: &std::fs::Metadata) -> &'static str {
+/// What a path names ("a directory", "a FIFO", …), for messages.
+pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
     use std::os::unix::fs::FileTypeExt;
     let t = meta.file_type();
     if t.is_dir() {
@@ -50,6 +50,8 @@ fn kind(meta: &std::fs::Metadata) -> &'static str {
         "a block device"
     } else if t.is_socket() {
         "a socket"
+    } else if t.is_symlink() {
+        "a symbolic link"
     } else if t.is_file() {
         "a file"
     } else {
@@ -81,7 +83,7 @@ pub fn check_file_target(flag: &str, out: &Path, inputs: &[&Path]) -> Result<()>
     let refuse = |why: String| Error::config(flag, out.display(), why);
     if let Ok(meta) = std::fs::metadata(out) {
         if !meta.is_file() {
-            return Err(refuse(format!("is {}; name a file", kind(&meta))));
+            return Err(refuse(format!("is {}; name a file", file_kind(&meta))));
         }
     }
     let real = resolve(out);
@@ -100,7 +102,7 @@ pub fn check_folder_output(flag: &str, out: &Path, inputs: &[&Path]) -> Result<(
     let refuse = |why: String| Error::config(flag, out.display(), why);
     if let Ok(meta) = std::fs::metadata(out) {
         if !meta.is_dir() {
-            return Err(refuse(format!("is {}; name a folder", kind(&meta))));
+            return Err(refuse(format!("is {}; name a folder", file_kind(&meta))));
         }
     }
     let real = resolve(out);
