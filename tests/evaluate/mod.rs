@@ -437,3 +437,86 @@ fn initial_cols_restricts_the_initial_images_and_is_validated() {
         );
     }
 }
+
+#[test]
+fn initial_image_policies_narrow_the_later_initial_images_only() {
+    let base = "name = \"sens\"\ntrials = 2\ninitial_images = 2\npolicies = [\"lawnmower\", \"target:fixed\", \"target+ec:fixed\"]\n";
+    let site = "\n[[site]]\nname = \"sparse\"\nsynthetic = \"sparse\"\ndim = 32\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
+    for (value, needles) in [
+        ("[]", &["line 5", "initial_image_policies", "empty"][..]),
+        (
+            "[\"target+ec:sideways\"]",
+            &["line 5", "initial_image_policies", "sideways"][..],
+        ),
+    ] {
+        let err = refused(
+            &format!("{base}initial_image_policies = {value}\n{site}"),
+            None,
+        );
+        for n in needles {
+            assert!(err.contains(n), "{value}: {err:?} lacks {n:?}");
+        }
+    }
+    let run = |text: &str| {
+        let dir = tempdir();
+        let exp = write_exp(dir.path(), text);
+        let out = dir.path().join("out");
+        ok(&[
+            "evaluate",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let plan = ok(&[
+            "evaluate",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--plan",
+            "--json",
+        ]);
+        let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+        (
+            csv,
+            serde_json::from_str::<serde_json::Value>(&plan).unwrap(),
+        )
+    };
+    let (all_csv, _) = run(&format!("{base}{site}"));
+    let (narrow_csv, plan) = run(&format!(
+        "{base}initial_image_policies = \"target+ec:fixed\"\n{site}"
+    ));
+    let rows = |csv: &str, init: &str| -> Vec<String> {
+        csv.lines()
+            .filter(|l| l.split(',').nth(2) == Some(init))
+            .map(String::from)
+            .collect()
+    };
+    // Initial image 0 runs every policy, exactly as without the key.
+    assert_eq!(rows(&narrow_csv, "0"), rows(&all_csv, "0"));
+    assert!(!rows(&all_csv, "0").is_empty());
+    // Initial image 1 runs Target+EC (and the lawnmower, which every run holds), with the
+    // same curves as when all ran beside them.
+    let later = rows(&narrow_csv, "1");
+    assert_eq!(later.len(), 2 * 101, "two curves of 101 rows");
+    assert!(
+        later
+            .iter()
+            .all(|l| l.contains(",target+ec,fixed,") || l.contains(",lawnmower,")),
+        "{later:?}"
+    );
+    let same: Vec<String> = rows(&all_csv, "1")
+        .into_iter()
+        .filter(|l| l.contains(",target+ec,fixed,") || l.contains(",lawnmower,"))
+        .collect();
+    assert_eq!(later, same);
+    // The plan counts each unit's own trials: 2 trials × 3 policies, then 2 × 2.
+    let trials: Vec<u64> = plan["plan"]
+        .as_array()
+        .expect("a list of units")
+        .iter()
+        .map(|u| u["trials"].as_u64().unwrap())
+        .collect();
+    let mut sorted = trials.clone();
+    sorted.sort();
+    assert_eq!(sorted, vec![4, 6], "{plan}");
+}

@@ -137,14 +137,15 @@ pub struct PlanEntry {
 
 /// The plan: every unit with its work and state in `out`.
 pub fn plan(spec: &ExperimentSpec, out: &Path) -> Result<Vec<PlanEntry>> {
-    let per_unit = spec.trials * spec.policy_specs()?.len();
-    Ok(units::enumerate(spec)?
+    units::enumerate(spec)?
         .into_iter()
-        .map(|u| PlanEntry {
-            id: u.id(),
-            done: state::is_complete(out, &u),
-            unit: u,
-            trials: per_unit,
+        .map(|u| {
+            Ok(PlanEntry {
+                id: u.id(),
+                done: state::is_complete(out, &u),
+                trials: spec.trials * spec.policy_specs_for(u.init)?.len(),
+                unit: u,
+            })
         })
-        .collect())
+        .collect()
 }

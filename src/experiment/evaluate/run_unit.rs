@@ -194,7 +194,7 @@ pub fn run_unit(
     let site = &src.site;
     let species = site.species_index(&unit.species)?;
     let mut cfg = base_config(spec, site);
-    cfg.policies = spec.policy_specs()?;
+    cfg.policies = spec.policy_specs_for(unit.init)?;
     cfg.thresholds = Thresholds::from_slice(
         "sweep sigma",
         &[unit.sigma_target as f32, unit.sigma_context as f32],

@@ -43,6 +43,8 @@ struct ExpToml {
     #[serde(default = "default_initial")]
     initial_images: Spanned<usize>,
     #[serde(default)]
+    initial_image_policies: Option<Spanned<OneOrMany<String>>>,
+    #[serde(default)]
     site: Vec<Spanned<SiteToml>>,
     #[serde(default)]
     sweep: SweepToml,
@@ -148,6 +150,10 @@ pub struct ExperimentSpec {
     /// The policy list as written (`["all"]` for every policy).
     pub policies: Vec<String>,
     pub initial_images: usize,
+    /// The policies run from initial images 1..N (`initial_image_policies`, as written);
+    /// `None`: the same as `policies`. The paper's sensitivity study needs only Target+EC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_image_policies: Option<Vec<String>>,
     pub sites: Vec<SiteSpec>,
     pub sweep: Sweep,
     /// The experiment file (absolute); not part of the experiment's identity.
@@ -236,25 +242,29 @@ impl ExperimentSpec {
                 b.get_ref().to_ascii_lowercase()
             }
         };
+        let policy_list = |p: Spanned<OneOrMany<String>>, key: &str| -> Result<Vec<String>> {
+            let span = p.span();
+            let list = p.into_inner().into_vec();
+            if list.is_empty() {
+                return Err(cx.err(&span, key, "the list is empty"));
+            }
+            if list.iter().any(|s| s == "all") {
+                if list.len() != 1 {
+                    return Err(cx.err(&span, key, "\"all\" stands alone"));
+                }
+            } else {
+                crate::survey::policy::parse_policies(&list).map_err(|e| cx.err(&span, key, e))?;
+            }
+            Ok(list)
+        };
         let policies = match toml.policies {
             None => vec!["all".to_string()],
-            Some(p) => {
-                let span = p.span();
-                let list = p.into_inner().into_vec();
-                if list.is_empty() {
-                    return Err(cx.err(&span, "policies", "the list is empty"));
-                }
-                if list.iter().any(|s| s == "all") {
-                    if list.len() != 1 {
-                        return Err(cx.err(&span, "policies", "\"all\" stands alone"));
-                    }
-                } else {
-                    crate::survey::policy::parse_policies(&list)
-                        .map_err(|e| cx.err(&span, "policies", e))?;
-                }
-                list
-            }
+            Some(p) => policy_list(p, "policies")?,
         };
+        let initial_image_policies = toml
+            .initial_image_policies
+            .map(|p| policy_list(p, "initial_image_policies"))
+            .transpose()?;
         if toml.site.is_empty() {
             return Err(Error::format(path, "key site: give at least one [[site]]"));
         }
@@ -511,6 +521,7 @@ impl ExperimentSpec {
             backend,
             policies,
             initial_images: *toml.initial_images.get_ref(),
+            initial_image_policies,
             sites,
             sweep: Sweep {
                 sigma_target,
@@ -545,9 +556,22 @@ impl ExperimentSpec {
 
     /// The parsed policy list.
     pub fn policy_specs(&self) -> Result<Vec<crate::survey::policy::Policy>> {
-        if self.policies == ["all"] {
+        Self::expand(&self.policies)
+    }
+
+    /// The policies a unit from initial image `init` runs: `policies` from image 0, and
+    /// `initial_image_policies` (where given) from the others.
+    pub fn policy_specs_for(&self, init: usize) -> Result<Vec<crate::survey::policy::Policy>> {
+        match (&self.initial_image_policies, init) {
+            (Some(list), 1..) => Self::expand(list),
+            _ => self.policy_specs(),
+        }
+    }
+
+    fn expand(list: &[String]) -> Result<Vec<crate::survey::policy::Policy>> {
+        if list == ["all"] {
             return Ok(crate::survey::policy::Policy::paper());
         }
-        crate::survey::policy::parse_policies(&self.policies)
+        crate::survey::policy::parse_policies(list)
     }
 }
