@@ -13,7 +13,8 @@ use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
 use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use reefscout::survey::planner::lookahead::Lookahead;
 use reefscout::survey::planner::planner_kind;
-use reefscout::survey::policy::{ContextMode, Policy, Signal};
+use reefscout::survey::context::ContextMode;
+use reefscout::survey::policy::{Policy, Signal};
 use std::sync::Arc;
 
 fn variant(spec: &str) -> Lookahead {

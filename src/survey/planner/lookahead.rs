@@ -42,7 +42,7 @@ pub struct Lookahead {
     /// κ, the weight of the prior value 0 in the kernel regression (default 1).
     pub prior_weight: f64,
     /// The belief within H is flat below this share of the largest value seen (default
-    /// 0.05).
+    /// 0.2, tuned on `patchy` at 20 trials: 0.05 reached gaps later; see docs/studies.md).
     pub flat: f64,
     /// Weight of a frontier cell's unseen share, in units of the largest value seen
     /// (default 1).
@@ -60,7 +60,7 @@ impl Default for Lookahead {
             length_scale: 1.5,
             radius: 3,
             prior_weight: 1.0,
-            flat: 0.05,
+            flat: 0.2,
             explore: 1.0,
             window: 2,
         }
