@@ -11,9 +11,9 @@
 use reefscout::score::backend::{make_engine, BackendChoice};
 use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
 use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use reefscout::survey::context::ContextMode;
 use reefscout::survey::planner::lookahead::Lookahead;
 use reefscout::survey::planner::planner_kind;
-use reefscout::survey::context::ContextMode;
 use reefscout::survey::policy::{Policy, Signal};
 use std::sync::Arc;
 

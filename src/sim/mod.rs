@@ -23,6 +23,7 @@ use clicks::{simulate_clicks, ClickParams};
 use curves::{RewardCurve, TIME_POINTS};
 use pairs::PairCache;
 use rand::Rng;
+use rayon::prelude::*;
 use substrate::{HeadParams, SubstrateHead};
 
 /// Everything a simulation run is configured by. Defaults follow the paper.
@@ -303,11 +304,17 @@ pub fn run_species(
             })
             .collect();
         cache.prefetch(&needs)?;
+        let mut seen = Vec::with_capacity(trials.len());
         for trial in &mut trials {
             let image = site.candidate[grid.index(trial.survey.position())];
-            let step = trial.survey.observe(&mut cache, image)?;
-            cache.stats.pushes += step.pushed as u64;
+            let s = trial.survey.record(&mut cache, image)?;
+            cache.stats.pushes += s.pushed as u64;
+            seen.push(s);
         }
+        // Each trial plans from its own state and RNG alone, so in parallel.
+        trials.par_iter_mut().zip(seen).for_each(|(trial, s)| {
+            trial.survey.plan(s);
+        });
     }
 
     let mut curves = Vec::with_capacity(cfg.policies.len());

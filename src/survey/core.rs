@@ -51,6 +51,17 @@ pub struct Step {
     pub pushed: bool,
 }
 
+/// An observation recorded but not yet planned from ([`Survey::record`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Seen {
+    /// The signal's value per sub-block, as the planner reads it.
+    pub values: [f64; BLOCKS],
+    pub blocks: BlockCounts,
+    pub target: u32,
+    pub context: u32,
+    pub pushed: bool,
+}
+
 /// One vehicle's survey for one target.
 pub struct Survey {
     policy: PolicyId,
@@ -138,6 +149,14 @@ impl Survey {
     /// Observes `image`, taken at [`Survey::position`]: classifies it, updates a running
     /// buffer where Φ_target ≥ τ, and moves to the planner's next cell.
     pub fn observe(&mut self, scorer: &mut dyn Scorer, image: usize) -> Result<Step> {
+        let seen = self.record(scorer, image)?;
+        Ok(self.plan(seen))
+    }
+
+    /// The first half of [`Survey::observe`]: classifies `image` and updates the buffer.
+    /// [`Survey::plan`] then moves; the simulator plans its trials in parallel between the
+    /// two, since planning touches only the trial's own state.
+    pub fn record(&mut self, scorer: &mut dyn Scorer, image: usize) -> Result<Seen> {
         let here = self.here;
         let index = self.grid.index(here);
         self.visited[index] = true;
@@ -179,13 +198,25 @@ impl Survey {
                 *v = signal.value(t, c, hard[b], self.params.weights);
             }
         }
+        Ok(Seen {
+            values,
+            blocks,
+            target: obs.as_ref().map_or(0, |o| o.target),
+            context: obs.as_ref().map_or(0, |o| o.context),
+            pushed,
+        })
+    }
+
+    /// The second half of [`Survey::observe`]: the planner's move after `seen`.
+    pub fn plan(&mut self, seen: Seen) -> Step {
+        let here = self.here;
         let next = self.planner.next(
             &PlanInput {
                 grid: &self.grid,
                 here,
                 visited: &self.visited,
-                values: &values,
-                blocks: &blocks,
+                values: &seen.values,
+                blocks: &seen.blocks,
                 step: self.steps,
             },
             &mut self.rng,
@@ -194,13 +225,13 @@ impl Survey {
             step: self.steps,
             cell: here,
             next,
-            blocks,
-            target: obs.as_ref().map_or(0, |o| o.target),
-            context: obs.as_ref().map_or(0, |o| o.context),
-            pushed,
+            blocks: seen.blocks,
+            target: seen.target,
+            context: seen.context,
+            pushed: seen.pushed,
         };
         self.here = next;
         self.steps += 1;
-        Ok(step)
+        step
     }
 }

@@ -9,4 +9,4 @@ pub mod planner;
 pub mod policy;
 pub mod scorer;
 
-pub use self::core::{Step, Survey, SurveyParams};
+pub use self::core::{Seen, Step, Survey, SurveyParams};
