@@ -476,6 +476,14 @@ fn initial_image_policies_narrow_the_later_initial_images_only() {
             "--json",
         ]);
         let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+        // No Running buffer ran, so the Running-against-Fixed finding has nothing to check
+        // (it once compared the Fixed curve with itself).
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        let running = md
+            .lines()
+            .find(|l| l.contains("Running context is at least as good as Fixed"))
+            .expect("the Running finding's row");
+        assert!(running.contains("not checked"), "{running}");
         (
             csv,
             serde_json::from_str::<serde_json::Value>(&plan).unwrap(),

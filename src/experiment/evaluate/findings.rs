@@ -4,7 +4,7 @@
 
 use super::merge::TABLE_TIMES;
 use super::spec::ExperimentSpec;
-use super::state::UnitRecord;
+use super::state::{CurveRecord, UnitRecord};
 use std::fmt::Write;
 
 /// The time at which the paper states its headline comparison.
@@ -44,16 +44,20 @@ fn base(records: &[UnitRecord]) -> Vec<&UnitRecord> {
 
 /// A curve's value at `t`: the policy with `context`, or its only variant.
 fn value(r: &UnitRecord, policy: &str, context: Option<&str>, t: usize) -> Option<f64> {
+    curve(r, policy, context)?.mean_pct.get(t).copied()
+}
+
+/// The curve of `policy` with `context`, or with another buffer where that one is absent.
+fn curve<'a>(r: &'a UnitRecord, policy: &str, context: Option<&str>) -> Option<&'a CurveRecord> {
     let mut it = r.curves.iter().filter(|c| c.policy == policy);
-    let c = match context {
+    match context {
         Some(ctx) => r
             .curves
             .iter()
             .find(|c| c.policy == policy && c.context == ctx)
             .or_else(|| it.next()),
         None => it.next(),
-    }?;
-    c.mean_pct.get(t).copied()
+    }
 }
 
 /// The method's buffer: Running, as the paper's method updates it online.
@@ -69,7 +73,14 @@ fn pair_check(
     let mut lines = Vec::new();
     let mut all = true;
     for r in recs {
-        if let (Some(x), Some(y)) = (value(r, a.0, a.1, T_FINDING), value(r, b.0, b.1, T_FINDING)) {
+        let (Some(ca), Some(cb)) = (curve(r, a.0, a.1), curve(r, b.0, b.1)) else {
+            continue;
+        };
+        // A buffer that is absent falls back to the other: never compare a curve to itself.
+        if std::ptr::eq(ca, cb) {
+            continue;
+        }
+        if let (Some(&x), Some(&y)) = (ca.mean_pct.get(T_FINDING), cb.mean_pct.get(T_FINDING)) {
             let ok = test(x, y);
             all &= ok;
             lines.push(format!(
