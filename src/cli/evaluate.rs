@@ -116,7 +116,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         &exp.spec,
         &exp.text,
         out,
-        share,
+        shard,
         engine.as_ref(),
         &|p| match p {
             Progress::Loading(site) => bar.set_message(format!("loading site {site}")),

@@ -5,7 +5,7 @@
 //! The work is [`crate::score::interop`].
 
 use crate::score::backend::{make_engine, BackendChoice};
-use crate::score::interop::{load_inputs, score_to_file, ScoreRequest};
+use crate::score::interop::{load_inputs, lock_output, score_to_file, ScoreRequest};
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -36,7 +36,10 @@ pub struct ScoreArgs {
 }
 
 pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
-    crate::util::paths::check_file_output("--out", &args.out, &[&args.patches, &args.exemplars])?;
+    let inputs = [args.patches.as_path(), args.exemplars.as_path()];
+    crate::util::paths::check_file_output("--out", &args.out, &inputs)?;
+    // Held until the output is written: a second run writing the same file is refused.
+    let _lock = lock_output(&args.out, &inputs, &mut |n| eprintln!("{n}"))?;
     let inputs = load_inputs(&ScoreRequest {
         patches: args.patches.clone(),
         exemplars: args.exemplars.clone(),

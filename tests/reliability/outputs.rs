@@ -356,6 +356,169 @@ fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lo
     assert!(!ev.join(".lock").exists());
 }
 
+/// A safetensors file of one `[1, 8]` exemplar per class, `target` and `context`.
+fn write_exemplars(path: &Path) {
+    let t: Vec<u8> = bytemuck::cast_slice(&[4.0f32, 0., 0., 0., 0., 0., 0., 0.]).to_vec();
+    let c: Vec<u8> = bytemuck::cast_slice(&[0.0f32, 1., 0., 0., 0., 0., 0., 0.]).to_vec();
+    let view = |b: &[u8]| {
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1, 8], b).unwrap()
+    };
+    let (tv, cv) = (view(&t), view(&c));
+    std::fs::write(
+        path,
+        safetensors::serialize([("target", tv), ("context", cv)], None).unwrap(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn a_second_score_writing_the_same_file_is_refused_naming_the_lock() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let patches = site.join("embeddings.safetensors");
+    let exemplars = site.join("exemplars.safetensors");
+    write_exemplars(&exemplars);
+    let inputs = snapshot(&site);
+    std::os::unix::fs::symlink(tmp.path(), tmp.path().join("link")).unwrap();
+    let score = |out: &Path, p: &Path| {
+        reefscout(&[
+            "score",
+            "--patches",
+            s(p),
+            "--exemplars",
+            s(&exemplars),
+            "--backend",
+            "cpu",
+            "--out",
+            s(out),
+        ])
+    };
+    let out = tmp.path().join("scores.safetensors");
+    assert_ok(&score(&out, &patches));
+    let before = std::fs::read(&out).unwrap();
+    assert!(!lock_path(&out).exists());
+
+    // This process holds the output's lock, as a running score would: a second writer is
+    // refused, by any spelling of the output, before it reads anything.
+    let held = OutputLock::acquire(&out, &mut |n| panic!("{n}")).unwrap();
+    let pid = std::process::id().to_string();
+    for o in [
+        out.clone(),
+        tmp.path().join("link/./site/../scores.safetensors"),
+    ] {
+        assert_refused(
+            &score(&o, &patches),
+            &["scores.safetensors.lock", &format!("locked by pid {pid}")],
+        );
+        assert_eq!(std::fs::read(&out).unwrap(), before, "{o:?}");
+        assert_eq!(snapshot(&site), inputs);
+    }
+    drop(held);
+
+    // A lock left by a process that is gone is replaced, with a notice, and removed after.
+    let mut dead = std::process::Command::new("true").spawn().unwrap();
+    let dead_pid = dead.id();
+    dead.wait().unwrap();
+    std::fs::write(lock_path(&out), format!("{dead_pid}\n")).unwrap();
+    let notices = assert_ok(&score(&out, &patches));
+    assert!(
+        notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),
+        "{notices}"
+    );
+    assert!(!lock_path(&out).exists());
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+
+    // An output whose lock file would be an input: taking the lock would overwrite it.
+    let p_lock = tmp.path().join("p.lock");
+    std::fs::copy(&patches, &p_lock).unwrap();
+    let p_bytes = std::fs::read(&p_lock).unwrap();
+    assert_refused(
+        &score(&tmp.path().join("p"), &p_lock),
+        &["--out", "its lock file", "is the input"],
+    );
+    assert_eq!(std::fs::read(&p_lock).unwrap(), p_bytes);
+    assert!(!tmp.path().join("p").exists());
+    assert_eq!(snapshot(&site), inputs);
+}
+
+#[test]
+fn a_shard_removes_the_leftovers_of_its_own_shard_and_of_whole_runs_but_not_a_live_siblings() {
+    let tmp = tempdir();
+    let exp = write_exp(tmp.path(), crate::evaluate::TINY);
+    let ev = tmp.path().join("ev");
+    let run = |extra: &[&str]| {
+        let mut a = vec!["evaluate", s(&exp), "--out", s(&ev)];
+        a.extend_from_slice(extra);
+        reefscout(&a)
+    };
+    assert_ok(&run(&["--shard", "1/4"]));
+    let units = ev.join("units");
+    let done = names(&units);
+    assert!(!done.is_empty() && done.iter().all(|n| !n.starts_with('.')));
+    // What killed runs left: half-written unit folders, each named after its writer.
+    let id = &done[0];
+    let left = |tag: &str| {
+        let d = units.join(format!(".tmp-{tag}-{id}-4194301-0"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("curves.csv"), "half").unwrap();
+    };
+    for tag in [
+        "whole",
+        "shard-0-of-4",
+        "shard-2-of-4",
+        "shard-0-of-40",
+        "shard-10-of-4",
+    ] {
+        left(tag);
+    }
+    // Shard 2/4 is alive (this process holds its locks), writing its unit folder now.
+    let sibling = [
+        (".lock", reefscout::util::lock::LockMode::Shared),
+        (
+            ".shard-2-of-4.lock",
+            reefscout::util::lock::LockMode::Exclusive,
+        ),
+    ]
+    .map(|(f, mode)| {
+        OutputLock::acquire_file(ev.join(f), &ev, mode, &mut |n| panic!("{n}")).unwrap()
+    });
+    // Shard 0/4 removes its own shard's leftover and the whole run's, and nothing else.
+    let notices = assert_ok(&run(&["--shard", "0/4"]));
+    assert!(
+        notices.contains("removed 2 unfinished unit folders of a killed run"),
+        "{notices}"
+    );
+    let hidden = |d: &Path| -> Vec<String> {
+        names(d)
+            .into_iter()
+            .filter(|n| n.starts_with('.'))
+            .collect()
+    };
+    let kept: Vec<String> = ["shard-0-of-40", "shard-10-of-4", "shard-2-of-4"]
+        .iter()
+        .map(|t| format!(".tmp-{t}-{id}-4194301-0"))
+        .collect();
+    assert_eq!(hidden(&units), kept);
+    assert_eq!(
+        std::fs::read(units.join(&kept[2]).join("curves.csv")).unwrap(),
+        b"half",
+        "a live sibling's folder was touched"
+    );
+    // A second run of the sibling's shard is refused; the report waits for every shard.
+    assert_refused(&run(&["--shard", "2/4"]), &[".shard-2-of-4.lock"]);
+    assert_refused(&reefscout(&["evaluate", "report", s(&ev)]), &[".lock"]);
+    assert_eq!(hidden(&units), kept);
+    drop(sibling);
+    // With the folder alone, the report removes the rest.
+    let notices = assert_ok(&reefscout(&["evaluate", "report", s(&ev)]));
+    assert!(
+        notices.contains("removed 3 unfinished unit folders of a killed run"),
+        "{notices}"
+    );
+    assert!(hidden(&units).is_empty(), "{:?}", names(&units));
+}
+
 /// A `simulate` folder's files, with `summary.json` (which holds the wall time) reduced
 /// to its keys.
 fn comparable(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {

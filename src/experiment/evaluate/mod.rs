@@ -34,19 +34,20 @@ pub struct RunOutcome {
     pub share: usize,
 }
 
-/// Runs this shard's incomplete units of `spec` into `out`. `progress(unit_done, steps)` is
-/// called as trials advance.
+/// Runs this shard's incomplete units of `spec` into `out` (`None`: the whole experiment,
+/// as a run holding the folder alone). `progress(unit_done, steps)` is called as trials
+/// advance.
 pub fn run(
     spec: &ExperimentSpec,
     text: &str,
     out: &Path,
-    shard: Shard,
+    shard: Option<Shard>,
     engine: &dyn ScoreEngine,
     progress: &dyn Fn(Progress),
 ) -> Result<RunOutcome> {
     state::prepare_out(out, spec, text)?;
     let units = units::enumerate(spec)?;
-    let share = shard.select(&units);
+    let share = shard.unwrap_or(Shard::new(0, 1)?).select(&units);
     let pending: Vec<&Unit> = share
         .iter()
         .filter(|u| !state::is_complete(out, u))
@@ -81,7 +82,7 @@ pub fn run(
                 src.info.clone(),
             );
             let csv = merge::results_csv(std::slice::from_ref(&record));
-            state::write_unit(out, &record, &csv)?;
+            state::write_unit(out, shard, &record, &csv)?;
             outcome.computed += 1;
             progress(Progress::UnitDone);
         }

@@ -6,8 +6,11 @@
 //!
 //! It also guards the folder: before any work the folder is checked against the
 //! experiment's inputs and locked (shards share the folder's lock, each holding its own
-//! shard's; a whole run, the report and `--slurm` hold it alone), and a run holding it
-//! alone removes the unit folders killed runs left half-written.
+//! shard's; a whole run, the report and `--slurm` hold it alone). A unit folder being
+//! filled names its writer (`units/.tmp-whole-…` or `.tmp-shard-I-of-N-…`), and a run
+//! removes the half-written ones whose writer cannot be alive: all of them when it holds
+//! the folder alone; a shard, those of a whole run (excluded by its shared lock) and of its
+//! own shard (excluded by its shard lock), never a live sibling's.
 
 use super::shard::Shard;
 use super::spec::ExperimentSpec;
@@ -90,8 +93,9 @@ pub fn check_out(out: &Path, spec: &ExperimentSpec) -> Result<()> {
 
 /// The locks a run holds on `out` (created if missing): a shard shares the folder's lock
 /// and holds its own shard's alone; `None` (a whole run, the report, `--slurm`) holds the
-/// folder's alone, and then removes what killed runs left in `units/`. A second holder is
-/// refused naming the lock file.
+/// folder's alone. A second holder is refused naming the lock file. Then the unit folders
+/// killed runs left half-written are removed, those a live writer may be filling excepted
+/// (see [`leftover_writer_gone`]).
 pub fn lock_out(
     out: &Path,
     shard: Option<Shard>,
@@ -104,34 +108,63 @@ pub fn lock_out(
         LockMode::Exclusive
     };
     let mut locks = vec![OutputLock::acquire_file(out.join(LOCK), out, mode, notice)?];
-    match shard {
-        Some(s) => {
-            let name = format!(".shard-{}-of-{}.lock", s.index, s.count);
-            let what = out.join(format!("shard {}/{}", s.index, s.count));
-            locks.push(OutputLock::acquire_file(
-                out.join(name),
-                &what,
-                LockMode::Exclusive,
-                notice,
-            )?);
-        }
-        None => remove_leftovers(out, notice)?,
+    if let Some(s) = shard {
+        let name = format!(".shard-{}-of-{}.lock", s.index, s.count);
+        let what = out.join(format!("shard {}/{}", s.index, s.count));
+        locks.push(OutputLock::acquire_file(
+            out.join(name),
+            &what,
+            LockMode::Exclusive,
+            notice,
+        )?);
     }
+    remove_leftovers(out, shard, notice)?;
     Ok(locks)
 }
 
-/// Removes the half-written unit folders (`units/.tmp-*`) of killed runs; only a holder of
-/// the folder's lock alone may, since a running shard's are there too.
-fn remove_leftovers(out: &Path, notice: &mut dyn FnMut(String)) -> Result<()> {
+/// `.tmp-whole-` or `.tmp-shard-I-of-N-`: how the temporary unit folders of a whole run or
+/// of one shard begin.
+fn temp_prefix(shard: Option<Shard>) -> String {
+    match shard {
+        None => ".tmp-whole-".to_string(),
+        Some(s) => format!(".tmp-shard-{}-of-{}-", s.index, s.count),
+    }
+}
+
+/// Whether the temporary unit folder `name` was left by a writer that cannot be running
+/// while `holder` holds its locks from [`lock_out`]. Holding the folder's lock alone
+/// (`None`), no one else writes: every `.tmp-*` is a leftover. A shard holds the folder's
+/// lock shared, which excludes a whole run, and its own shard's lock alone, which excludes
+/// another run of that shard; a sibling shard's folder (another index or count) may be
+/// filled right now, here or on another node, so it is kept for its own shard's rerun or
+/// the report to remove.
+pub fn leftover_writer_gone(name: &str, holder: Option<Shard>) -> bool {
+    match holder {
+        None => name.starts_with(".tmp-"),
+        Some(_) => name.starts_with(&temp_prefix(None)) || name.starts_with(&temp_prefix(holder)),
+    }
+}
+
+/// Removes the half-written unit folders in `units/` whose writer is gone (see
+/// [`leftover_writer_gone`]), with a notice.
+fn remove_leftovers(
+    out: &Path,
+    holder: Option<Shard>,
+    notice: &mut dyn FnMut(String),
+) -> Result<()> {
     let units = out.join(UNITS);
     let Ok(entries) = std::fs::read_dir(&units) else {
         return Ok(());
     };
     let mut n = 0;
     for e in entries.flatten() {
-        if e.file_name().to_string_lossy().starts_with(".tmp-") {
-            std::fs::remove_dir_all(e.path()).map_err(|err| Error::io("remove", e.path(), err))?;
-            n += 1;
+        if leftover_writer_gone(&e.file_name().to_string_lossy(), holder) {
+            match std::fs::remove_dir_all(e.path()) {
+                Ok(()) => n += 1,
+                // Renamed into place or removed by its writer since it was listed.
+                Err(err) if err.kind() == std::io::ErrorKind::NotFound => {}
+                Err(err) => return Err(Error::io("remove", e.path(), err)),
+            }
         }
     }
     if n > 0 {
@@ -315,13 +348,20 @@ impl UnitRecord {
 
 static TEMP: AtomicU64 = AtomicU64::new(0);
 
-/// Writes a unit's folder atomically: filled under a hidden temporary name, then renamed
+/// Writes a unit's folder atomically: filled under a hidden temporary name that names its
+/// writer (`shard`, `None` for a whole run; see [`leftover_writer_gone`]), then renamed
 /// into place. If another worker finished the same unit first, its folder is kept.
-pub fn write_unit(out: &Path, record: &UnitRecord, curves_csv: &str) -> Result<()> {
+pub fn write_unit(
+    out: &Path,
+    shard: Option<Shard>,
+    record: &UnitRecord,
+    curves_csv: &str,
+) -> Result<()> {
     let units = out.join(UNITS);
     let dest = units.join(&record.id);
     let tmp = units.join(format!(
-        ".tmp-{}-{}-{}",
+        "{}{}-{}-{}",
+        temp_prefix(shard),
         record.id,
         std::process::id(),
         TEMP.fetch_add(1, Ordering::Relaxed)
@@ -355,4 +395,28 @@ pub fn read_unit(out: &Path, unit: &Unit) -> Result<UnitRecord> {
     let path = unit_dir(out, unit).join(UNIT_JSON);
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io("read", &path, e))?;
     serde_json::from_str(&text).map_err(|e| Error::format(&path, format!("not a unit record: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shard_counts_only_its_own_and_whole_runs_leftovers_as_dead() {
+        let s = |i, n| Some(Shard::new(i, n).unwrap());
+        let id = "sparse-gorgonia-i0-st0.3-sc0.1-tau5-k4-m8-17-0";
+        let tmp = |tag: &str| format!(".tmp-{tag}-{id}");
+        for (name, whole, shard_1_of_4) in [
+            (tmp("whole"), true, true),
+            (tmp("shard-1-of-4"), true, true),
+            (tmp("shard-0-of-4"), true, false),
+            (tmp("shard-1-of-40"), true, false),
+            (tmp("shard-11-of-4"), true, false),
+            (format!(".tmp-{id}"), true, false),
+            (id.to_string(), false, false),
+        ] {
+            assert_eq!(leftover_writer_gone(&name, None), whole, "{name}");
+            assert_eq!(leftover_writer_gone(&name, s(1, 4)), shard_1_of_4, "{name}");
+        }
+    }
 }
