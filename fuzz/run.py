@@ -206,9 +206,26 @@ class Run:
               flush=True)
 
 
+def status(out):
+    """One line per target in `out`: CPU-seconds so far (a live run's included) and its
+    counters."""
+    for stats_file in sorted(glob.glob(os.path.join(out, "*", "default", "fuzzer_stats"))):
+        target_out = os.path.dirname(os.path.dirname(stats_file))
+        s = read_stats(stats_file)
+        pid = int(s.get("fuzzer_pid", "0") or 0)
+        live = pid > 0 and stat_times(pid) is not None
+        cpu = cpu_so_far(target_out) + (tree_cpu_seconds(pid) if live else 0.0)
+        keys = ["execs_done", "corpus_count", "bitmap_cvg", "stability", "saved_crashes",
+                "saved_hangs"]
+        print(f"{os.path.basename(target_out)}: {'running' if live else 'stopped'}, "
+              f"{cpu:.0f} CPU-s, " + ", ".join(f"{k}={s.get(k, '')}" for k in keys))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("targets", nargs="+", help="target names (corpus folders), in order")
+    ap.add_argument("targets", nargs="*", help="target names (corpus folders), in order")
+    ap.add_argument("--status", action="store_true",
+                    help="print each target's CPU-seconds and counters in --out, and exit")
     ap.add_argument("--cpu-seconds", type=float, default=3600.0,
                     help="each target's total CPU-seconds, over all its runs (default 3600)")
     ap.add_argument("--jobs", type=int, default=2, help="targets fuzzed at once (default 2)")
@@ -221,6 +238,10 @@ def main():
                     help="cargo target folder of `cargo afl build --release --features afl`")
     ap.add_argument("--poll", type=float, default=5.0, help="seconds between checks")
     args = ap.parse_args()
+    if args.status:
+        return status(args.out)
+    if not args.targets:
+        ap.error("name at least one target")
     for t in args.targets:
         if not os.path.isdir(os.path.join(HERE, "corpus", t)):
             sys.exit(f"error: target {t!r}: no folder {os.path.join(HERE, 'corpus', t)}")
