@@ -360,9 +360,9 @@ fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lo
 fn write_exemplars(path: &Path) {
     let t: Vec<u8> = bytemuck::cast_slice(&[4.0f32, 0., 0., 0., 0., 0., 0., 0.]).to_vec();
     let c: Vec<u8> = bytemuck::cast_slice(&[0.0f32, 1., 0., 0., 0., 0., 0., 0.]).to_vec();
-    let view = |b: &[u8]| {
+    fn view(b: &[u8]) -> safetensors::tensor::TensorView<'_> {
         safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1, 8], b).unwrap()
-    };
+    }
     let (tv, cv) = (view(&t), view(&c));
     std::fs::write(
         path,
