@@ -16,6 +16,9 @@ Per 14×14 patch it computes 30 raw features (`RAW_FEATURES`):
 - colour edges: log(0.004 + mean gradient magnitude) of each chroma channel (σ = 1 px).
 It appends the same 30 averaged over the 3×3 neighbourhood of patches (some context, as a
 ViT's patch tokens have), subtracts fixed means and projects with a fixed [60, 48] matrix.
+The graph subtracts each mean where its feature is computed, and never takes a difference of
+two large values (see `build_descriptor`), so a runtime that rounds every op to bf16
+(OpenVINO's `INFERENCE_PRECISION_HINT=bf16`) stays within 0.1% of f32 in patch cosine.
 
 The projection is calibrated without labels: features are standardised and whitened, then
 the 48 directions kept are those whose values agree most between patches 6 patches apart
@@ -90,8 +93,12 @@ def _pool(g, x, k):
     return g.op("AveragePool", x, kernel_shape=[k, k], strides=[k, k])
 
 
-def _log_energy(g, x, k):
-    return g.op("Log", g.op("Add", _pool(g, g.op("Abs", x), k), g.const(ENERGY_EPS)))
+def _centred_log_energy(g, energy, centre):
+    """log(ENERGY_EPS + energy) - centre, one centre per channel, computed as
+    log((ENERGY_EPS + energy)·e^-centre): the value is already small where it is rounded (a
+    bf16 runtime rounds every op's output, and log energies lie near -4)."""
+    scale = np.exp(-np.asarray(centre, np.float64)).astype(np.float32).reshape(1, -1, 1, 1)
+    return g.op("Log", g.op("Mul", g.op("Add", energy, g.const(ENERGY_EPS)), g.const(scale)))
 
 
 def _softmax_channels(g, logits):
@@ -101,18 +108,22 @@ def _softmax_channels(g, logits):
     return g.op("Div", e, g.op("ReduceSum", e, g.ints([1]), keepdims=1))
 
 
-def _colour_logits(cal):
-    """Soft assignment of a pixel's opponent colour to the colour prototypes, as a 1×1 conv.
+def _colour_logits(g, opp, cal):
+    """Soft assignment logits of each pixel's opponent colour x to the colour prototypes c_k:
+    -|s⊙x - c_k|² / (2t²), [B, K, H, W].
 
-    logit_k = -|s⊙x - c_k|² / (2t²) up to a term that is the same for every k (and so
-    cancels in the softmax): (s⊙c_k)·x / t² - |c_k|² / (2t²).
+    Spelled out as a sum of squared differences, not expanded into a 1×1 conv
+    ((s⊙c_k)·x / t² - |c_k|² / (2t²), equal up to a term that cancels in the softmax): those
+    two terms are large and cancel, so a runtime that rounds the weights to bf16 moves the
+    shares by percents.
     """
-    protos = np.asarray(cal["colour_prototypes"], np.float64)
-    scale = np.asarray(cal["colour_scale"], np.float64)
+    protos = np.asarray(cal["colour_prototypes"], np.float32)
+    scale = np.asarray(cal["colour_scale"], np.float32)
     t2 = float(cal["colour_temperature"]) ** 2
-    weight = (protos * scale[None, :] / t2).astype(np.float32)[:, :, None, None]
-    bias = (-(protos**2).sum(1) / (2 * t2)).astype(np.float32)
-    return weight, bias
+    scaled = g.op("Unsqueeze", g.op("Mul", opp, g.const(scale.reshape(1, 3, 1, 1))), g.ints([1]))
+    diff = g.op("Sub", scaled, g.const(protos[None, :, :, None, None]))  # [B, K, 3, H, W]
+    dist2 = g.op("ReduceSum", g.op("Mul", diff, diff), g.ints([2]), keepdims=0)
+    return g.op("Mul", dist2, g.const(np.float32(-1 / (2 * t2))))
 
 
 def build_descriptor(cal, stage="final"):
@@ -121,6 +132,14 @@ def build_descriptor(cal, stage="final"):
     - "colour": per-pixel opponent colour [B, 3, H, W] (needs no calibration);
     - "features": the 60 uncentred features per patch [B, 60, H/14, W/14] (needs the prototypes);
     - "final": the model itself (needs everything).
+
+    Every feature is centred where it is computed (by the calibration's `centre`; zero for
+    "features"), never as a difference of two large rounded values: a standard deviation is
+    the root of the mean squared deviation from the patch mean, a log energy is centred
+    inside the log, the colour logits are squared distances. In exact arithmetic this is the
+    textbook formula; in f32 it differs at rounding level; in bf16 (OpenVINO rounds every
+    op's output) it keeps the patch cosine against f32 above 0.999 where the expanded
+    formulas lost 0.5%.
     """
     g = GraphBuilder("reefscout_descriptor")
     rgb = g.op("Add", g.op("Mul", "pixel_values", g.const(IMAGENET_STD.reshape(1, 3, 1, 1))),
@@ -130,22 +149,38 @@ def build_descriptor(cal, stage="final"):
         g.op("Identity", opp, name="colour")
         return g.model([image_input()], [float_output("colour", ["batch", 3, "height", "width"])])
 
-    # Colour moments in opponent space.
-    mean = _pool(g, opp, PATCH)
-    mean_sq = _pool(g, g.op("Mul", opp, opp), PATCH)
-    var = g.op("Relu", g.op("Sub", mean_sq, g.op("Mul", mean, mean)))
-    std = g.op("Sqrt", g.op("Add", var, g.const(1e-6)))
+    n_raw, n_features = len(RAW_FEATURES), len(FEATURES)
+    centre = np.zeros(n_features, np.float32) if stage == "features" else \
+        np.asarray(cal["centre"], np.float32)
+    raw_centre, ctx_centre = centre[:n_raw], centre[n_raw:]
+    at = {name: i for i, name in enumerate(RAW_FEATURES)}
+
+    def centre_of(first, count):
+        return raw_centre[at[first]:at[first] + count].reshape(1, count, 1, 1)
+
+    # Colour moments in opponent space: the patch mean and the root mean squared deviation
+    # from it (each pixel minus its patch's mean, brought back by nearest-neighbour Resize).
+    opp_c = g.op("Sub", opp, g.const(centre_of("mean_L", 3)))
+    mean = _pool(g, opp_c, PATCH)
+    patch_scale = g.const(np.array([1, 1, PATCH, PATCH], np.float32))
+    up = g.op("Resize", mean, "", patch_scale, mode="nearest",
+              coordinate_transformation_mode="asymmetric", nearest_mode="floor")
+    dev = g.op("Sub", opp_c, up)
+    var = _pool(g, g.op("Mul", dev, dev), PATCH)
+    std = g.op("Sub", g.op("Sqrt", g.op("Add", var, g.const(1e-6))), g.const(centre_of("std_L", 3)))
     # Soft colour histogram (Hellinger: square root of the bin shares).
-    weight, bias = _colour_logits(cal)
-    shares = _softmax_channels(g, g.op("Conv", opp, g.const(weight), g.const(bias)))
-    hist = g.op("Sqrt", _pool(g, shares, PATCH))
+    shares = _softmax_channels(g, _colour_logits(g, opp, cal))
+    hist = g.op("Sub", g.op("Sqrt", _pool(g, shares, PATCH)),
+                g.const(centre_of("colour_bin0", COLOUR_BINS)))
     # Oriented gradient and blob energy of the luminance at two scales: σ=1 px at full
     # resolution and σ=1 px at half resolution (≈2 px).
     lum = g.op("Slice", opp, g.ints([0]), g.ints([1]), g.ints([1]))
     bank, radius = derivative_bank(1.0, ORIENTATIONS)
-    texture = [_log_energy(g, _reflect_conv(g, lum, bank, radius), PATCH)]
-    half = _pool(g, lum, 2)
-    texture.append(_log_energy(g, _reflect_conv(g, half, bank, radius), PATCH // 2))
+    texture = []
+    for scale, image, pool in [(1, lum, PATCH), (2, _pool(g, lum, 2), PATCH // 2)]:
+        first = f"grad{ORIENTATIONS}_s{scale}_o0"
+        energy = _pool(g, g.op("Abs", _reflect_conv(g, image, bank, radius)), pool)
+        texture.append(_centred_log_energy(g, energy, centre_of(first, ORIENTATIONS + 1)))
     # Gradient magnitude of the two chroma channels (colour edges: stripes, spots, rims).
     chroma = g.op("Slice", opp, g.ints([1]), g.ints([3]), g.ints([1]))
     chroma_bank = np.zeros((4, 2, bank.shape[2], bank.shape[3]), np.float32)
@@ -156,25 +191,25 @@ def build_descriptor(cal, stage="final"):
     pair_sum = np.array([[1, 1, 0, 0], [0, 0, 1, 1]], np.float32)[:, :, None, None]
     magnitude = g.op("Sqrt", g.op("Add", g.op("Conv", g.op("Mul", grads, grads), g.const(pair_sum)),
                                   g.const(1e-8)))
-    chroma_energy = g.op("Log", g.op("Add", _pool(g, magnitude, PATCH), g.const(ENERGY_EPS)))
+    chroma_energy = _centred_log_energy(g, _pool(g, magnitude, PATCH), centre_of("chroma_grad_RG", 2))
 
-    raw = g.op("Concat", mean, std, hist, *texture, chroma_energy, axis=1)
+    raw = g.op("Concat", mean, std, hist, *texture, chroma_energy, axis=1)  # centred
     pad = CONTEXT // 2
-    context = g.op("AveragePool", raw, kernel_shape=[CONTEXT, CONTEXT], strides=[1, 1],
-                   pads=[pad] * 4, count_include_pad=0)
+    # The context features' own centre differs from the raw one by a constant: an average of
+    # centred values plus that constant is the average minus its centre.
+    context = g.op("Add", g.op("AveragePool", raw, kernel_shape=[CONTEXT, CONTEXT], strides=[1, 1],
+                               pads=[pad] * 4, count_include_pad=0),
+                   g.const((raw_centre - ctx_centre).reshape(1, n_raw, 1, 1)))
     features = g.op("Concat", raw, context, axis=1)  # [B, F, h, w]
-    n_features = len(FEATURES)
     if stage == "features":
         g.op("Identity", features, name="features")
         return g.model([image_input()],
                        [float_output("features", ["batch", n_features, "rows", "cols"])])
 
-    centre = np.asarray(cal["centre"], np.float32).reshape(1, n_features, 1, 1)
     projection = np.asarray(cal["projection"], np.float32)  # [F, D]
     registers = np.asarray(cal["registers"], np.float32)  # [4, D]
     dim = projection.shape[1]
-    centred = g.op("Sub", features, g.const(centre))
-    flat = g.op("Transpose", g.op("Reshape", centred, g.ints([0, n_features, -1])), perm=[0, 2, 1])
+    flat = g.op("Transpose", g.op("Reshape", features, g.ints([0, n_features, -1])), perm=[0, 2, 1])
     patches = g.op("MatMul", flat, g.const(projection))  # [B, P, D]
     cls = g.op("ReduceMean", patches, axes=[1], keepdims=1)  # [B, 1, D]
     batch = g.op("Slice", g.op("Shape", "pixel_values"), g.ints([0]), g.ints([1]))
