@@ -4,14 +4,18 @@
 //! on the real photos, the runtime and precision in the store and in `store info`, a resume
 //! with other flags refused, and the one-line install hint where the library is missing.
 //!
-//! The bundled descriptor does not reach the 0.999 in bf16: it measures about
-//! 0.995. Its hand-built features cancel (a standard deviation as √(E[x²] − E[x]²), log
-//! energies centred by fixed means, then a whitening projection), and OpenVINO runs every
-//! one of those operations in bf16, not only the products. The loss is the model's
-//! arithmetic, not the path: the same inputs rounded to bf16 and run in f32 give 0.9999999,
-//! and OpenVINO in f32 matches ONNX Runtime (mean patch cosine above 1 − 1e-11). So the bar
-//! for the descriptor is 0.99; a small random ViT (`tools/make_vit_random.py`, built by the
-//! test) is held to 0.999. Each test prints what it measured.
+//! The bundled descriptor is held to the 0.999 too. OpenVINO runs every operation in
+//! bf16, not only the products, so a feature computed as a difference of large values loses
+//! its digits: the descriptor once took √(E[x²] − E[x]²), centred log energies after the log
+//! and expanded its colour distances into a cancelling 1×1 conv, and measured about 0.995.
+//! It now centres each feature where it is computed (`tools/descriptor.py`). Where the CPU
+//! has no bf16 unit OpenVINO runs f32 and says so, and the bf16 tests say they checked f32;
+//! `tools/bf16_emulate.py` then stands in: it rounds every op's output and the Conv/MatMul
+//! weights to bf16, as OpenVINO does, more often than its fused kernels do, and ONNX Runtime
+//! runs the result. It measured the old descriptor at 0.9946 / 0.9941 (OpenVINO on AMX:
+//! 0.995 / 0.994) and measures the bundled one at 0.9997 / 0.9996 (rendered site / photos).
+//! A small random ViT (`tools/make_vit_random.py`, built by the test) is held to 0.999 as
+//! well. Each test prints what it measured.
 //!
 //! Tests that need OpenVINO find it the way the binary does; where it is missing they print
 //! a notice and pass, except under CI (`CI` set), where they fail.
@@ -94,8 +98,8 @@ fn patch_cosines(a: &Path, b: &Path) -> (f64, f64) {
 }
 
 /// The mean patch cosine a bf16 store of the bundled descriptor must reach against its f32
-/// store (see the module's comment for why it is not 0.999).
-const DESCRIPTOR_BF16_BAR: f64 = 0.99;
+/// store, in OpenVINO and in the emulation.
+const DESCRIPTOR_BF16_BAR: f64 = 0.999;
 
 /// Embeds `images` with the bundled descriptor on ONNX Runtime f32 and on OpenVINO bf16,
 /// and checks the mean patch cosine between the stores, printing it.
@@ -113,6 +117,11 @@ fn bf16_against_f32(what: &str, images: &Path) {
         m.images(),
         m.patches()
     );
+    if m.job.inference.precision != Precision::Bf16 {
+        eprintln!(
+            "{what}: this CPU has no bf16 unit, so OpenVINO ran f32 and the bf16 bar was checked on f32 only; the emulated bf16 test stands in"
+        );
+    }
     assert!(
         mean >= DESCRIPTOR_BF16_BAR,
         "{what}: mean patch cosine {mean}"
@@ -141,7 +150,12 @@ fn bf16_embeddings_match_f32_on_a_rendered_site() {
         return;
     }
     let dir = tempdir();
-    let site = dir.path().join("site");
+    bf16_against_f32("rendered site", &rendered_site(dir.path()));
+}
+
+/// A 4×4 rendered sparse site in `dir`; returns its images folder.
+fn rendered_site(dir: &Path) -> PathBuf {
+    let site = dir.join("site");
     ok(&reefscout(&[
         "synth",
         "--site",
@@ -153,25 +167,102 @@ fn bf16_embeddings_match_f32_on_a_rendered_site() {
         "--image-px",
         "252",
     ]));
-    bf16_against_f32("rendered site", &site.join("images"));
+    site.join("images")
+}
+
+/// The real photos, or `None` with a notice where the folder is absent.
+fn coral_photos(what: &str) -> Option<PathBuf> {
+    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/coral-photos");
+    if photos.join("quadrat_05.jpg").is_file() {
+        return Some(photos);
+    }
+    eprintln!("skipping {what}: {} is absent", photos.display());
+    None
 }
 
 #[test]
 fn bf16_embeddings_match_f32_on_the_coral_photos() {
-    let photos = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/coral-photos");
-    if !photos.join("quadrat_05.jpg").is_file() {
-        eprintln!(
-            "skipping the real-photo bf16 check: {} is absent",
-            photos.display()
-        );
+    let test = "bf16_embeddings_match_f32_on_the_coral_photos";
+    let Some(photos) = coral_photos(test) else {
         return;
-    }
-    if !have_onnxruntime("bf16_embeddings_match_f32_on_the_coral_photos")
-        || !have_openvino("bf16_embeddings_match_f32_on_the_coral_photos")
-    {
+    };
+    if !have_onnxruntime(test) || !have_openvino(test) {
         return;
     }
     bf16_against_f32("coral photos", &photos);
+}
+
+/// Writes `tools/bf16_emulate.py`'s rewrite of the bundled descriptor into `dir`, or returns
+/// `None` with a notice where python3 or its onnx package is missing (a failure under CI).
+fn emulated_descriptor(test: &str, dir: &Path) -> Option<PathBuf> {
+    let out = dir.join("descriptor-bf16-emulated.onnx");
+    let tool = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bf16_emulate.py");
+    let made = std::process::Command::new("python3")
+        .arg(&tool)
+        .args(["--model", s(&descriptor()), "--out", s(&out)])
+        .output();
+    match made {
+        Ok(o) if o.status.success() => Some(out),
+        other => {
+            let why = format!("{test}: {} did not run: {other:?}", tool.display());
+            if std::env::var_os("CI").is_some() {
+                panic!("{why}");
+            }
+            eprintln!("skipping {why}");
+            None
+        }
+    }
+}
+
+/// Embeds `images` with the bundled descriptor and with its bf16 emulation, both on ONNX
+/// Runtime, and checks the mean patch cosine between the stores, printing it.
+fn emulated_against_f32(test: &str, what: &str, images: &Path, dir: &Path) {
+    let Some(model) = emulated_descriptor(test, dir) else {
+        return;
+    };
+    let (f32_store, emulated) = (dir.join("f32.st"), dir.join("emulated.st"));
+    ok(&embed(&descriptor(), images, &f32_store, &[]));
+    ok(&embed(&model, images, &emulated, &[]));
+    let (mean, min) = patch_cosines(&f32_store, &emulated);
+    let m = StoreFile::open(&emulated).unwrap().meta().clone();
+    eprintln!(
+        "{what}: emulated bf16 (tools/bf16_emulate.py) against f32, {} images × {} patches: mean patch cosine {mean:.6}, smallest {min:.6}",
+        m.images(),
+        m.patches()
+    );
+    assert!(
+        mean >= DESCRIPTOR_BF16_BAR,
+        "{what}: emulated bf16 mean patch cosine {mean}"
+    );
+    // bf16 rounding moves every token: a cosine of 1 would mean nothing was rounded.
+    assert!(
+        mean < 1.0 - 1e-6,
+        "{what}: the emulation rounded nothing ({mean})"
+    );
+}
+
+#[test]
+fn the_descriptor_in_emulated_bf16_matches_f32_on_a_rendered_site() {
+    let test = "the_descriptor_in_emulated_bf16_matches_f32_on_a_rendered_site";
+    if !have_onnxruntime(test) {
+        return;
+    }
+    let dir = tempdir();
+    let images = rendered_site(dir.path());
+    emulated_against_f32(test, "rendered site", &images, dir.path());
+}
+
+#[test]
+fn the_descriptor_in_emulated_bf16_matches_f32_on_the_coral_photos() {
+    let test = "the_descriptor_in_emulated_bf16_matches_f32_on_the_coral_photos";
+    let Some(photos) = coral_photos(test) else {
+        return;
+    };
+    if !have_onnxruntime(test) {
+        return;
+    }
+    let dir = tempdir();
+    emulated_against_f32(test, "coral photos", &photos, dir.path());
 }
 
 /// A random-weight ViT/14 (`tools/make_vit_random.py`) at 112 px, d = 64, 2 blocks: a
