@@ -408,12 +408,15 @@ fn the_store_records_the_runtime_and_precision_and_store_info_prints_them() {
     let (ort, ov) = (dir.path().join("ort.st"), dir.path().join("ov.st"));
     let model = fixture("tokens_reg4.onnx");
     ok(&embed(&model, &imgs, &ort, &["--size", "28"]));
-    ok(&embed(
-        &model,
-        &imgs,
-        &ov,
-        &[&["--size", "28"][..], &BF16].concat(),
-    ));
+    let ov_run = embed(&model, &imgs, &ov, &[&["--size", "28"][..], &BF16].concat());
+    ok(&ov_run);
+    // Where the CPU has no bf16 unit OpenVINO runs f32, the run says so, and the store
+    // records the precision that ran.
+    let ran = if String::from_utf8_lossy(&ov_run.stderr).contains("no bf16 unit") {
+        "f32"
+    } else {
+        "bf16"
+    };
 
     // A default store has no new keys (byte-identical to one made before they existed)
     // and reads as ort/f32; the OpenVINO one records both.
@@ -430,7 +433,7 @@ fn the_store_records_the_runtime_and_precision_and_store_info_prints_them() {
         header(&ov)
     );
     assert!(
-        header(&ov).contains(r#""precision":"bf16""#),
+        header(&ov).contains(&format!(r#""precision":"{ran}""#)),
         "{}",
         header(&ov)
     );
@@ -438,12 +441,15 @@ fn the_store_records_the_runtime_and_precision_and_store_info_prints_them() {
     let info = ok(&reefscout(&["store", "info", s(&ort)]));
     assert!(info.contains("runtime  ort, precision f32"), "{info}");
     let info = ok(&reefscout(&["store", "info", s(&ov)]));
-    assert!(info.contains("runtime  openvino, precision bf16"), "{info}");
+    assert!(
+        info.contains(&format!("runtime  openvino, precision {ran}")),
+        "{info}"
+    );
     let json: serde_json::Value =
         serde_json::from_str(&ok(&reefscout(&["store", "info", "--json", s(&ov)]))).unwrap();
     assert_eq!(
         (&json["runtime"], &json["precision"]),
-        (&serde_json::json!("openvino"), &serde_json::json!("bf16"))
+        (&serde_json::json!("openvino"), &serde_json::json!(ran))
     );
     let json: serde_json::Value =
         serde_json::from_str(&ok(&reefscout(&["store", "info", "--json", s(&ort)]))).unwrap();
