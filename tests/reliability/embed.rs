@@ -2,7 +2,7 @@
 //! integrity (a changed image or changed partial rows are never continued), the store lock
 //! against a second writer and after a killed one, and kills at random moments.
 
-use super::{assert_ok, assert_refused, s, snapshot};
+use super::{assert_ok, assert_refused, plant_stale_lock, s, snapshot};
 use crate::common::{reefscout, rng, tempdir};
 use crate::embed::{fixture, have_onnxruntime, write_images};
 use rand::Rng;
@@ -194,10 +194,7 @@ fn a_second_writer_is_refused_naming_the_lock_and_a_stale_lock_is_replaced() {
     drop(held);
 
     // A lock file left by a process that is gone is replaced, with a notice.
-    let mut dead = std::process::Command::new("true").spawn().unwrap();
-    let dead_pid = dead.id();
-    dead.wait().unwrap();
-    std::fs::write(lock_path(&out), format!("{dead_pid}\n")).unwrap();
+    let dead_pid = plant_stale_lock(&out);
     let notices = assert_ok(&embed("tokens_p.onnx", &imgs, &out, &[]));
     assert!(
         notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),

@@ -48,6 +48,20 @@ pub fn assert_refused(o: &Output, fragments: &[&str]) -> String {
     stderr
 }
 
+/// Writes `out`'s lock file as a killed run would leave it: holding the pid of a process
+/// that has exited. Returns that pid.
+pub fn plant_stale_lock(out: &std::path::Path) -> u32 {
+    let mut dead = std::process::Command::new("true").spawn().unwrap();
+    let dead_pid = dead.id();
+    dead.wait().unwrap();
+    std::fs::write(
+        reefscout::store::lock::lock_path(out),
+        format!("{dead_pid}\n"),
+    )
+    .unwrap();
+    dead_pid
+}
+
 /// Asserts success and returns stderr (the notices).
 pub fn assert_ok(o: &Output) -> String {
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();

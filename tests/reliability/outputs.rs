@@ -7,7 +7,7 @@
 //! The site is a hand-made 6×6-cell directory with a store of seeded vectors (3×3 patches,
 //! d = 8), so a `simulate` takes a fraction of a second and needs no ONNX Runtime.
 
-use super::{assert_ok, assert_refused, s, snapshot};
+use super::{assert_ok, assert_refused, plant_stale_lock, s, snapshot};
 use crate::common::{normal, reefscout, rng, tempdir};
 use crate::evaluate::write_exp;
 use rand::Rng;
@@ -298,10 +298,7 @@ fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lo
     drop(held);
 
     // A lock left by a process that is gone is replaced, with a notice.
-    let mut dead = std::process::Command::new("true").spawn().unwrap();
-    let dead_pid = dead.id();
-    dead.wait().unwrap();
-    std::fs::write(lock_path(&out), format!("{dead_pid}\n")).unwrap();
+    let dead_pid = plant_stale_lock(&out);
     let notices = assert_ok(&simulate(&site, &out, &[]));
     assert!(
         notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),
@@ -417,10 +414,7 @@ fn a_second_score_writing_the_same_file_is_refused_naming_the_lock() {
     drop(held);
 
     // A lock left by a process that is gone is replaced, with a notice, and removed after.
-    let mut dead = std::process::Command::new("true").spawn().unwrap();
-    let dead_pid = dead.id();
-    dead.wait().unwrap();
-    std::fs::write(lock_path(&out), format!("{dead_pid}\n")).unwrap();
+    let dead_pid = plant_stale_lock(&out);
     let notices = assert_ok(&score(&out, &patches));
     assert!(
         notices.contains(&format!("replaced a stale lock left by pid {dead_pid}")),
