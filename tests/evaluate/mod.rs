@@ -46,6 +46,18 @@ pub(crate) fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// `reefscout evaluate EXP --out OUT EXTRA…`, which must succeed; returns stdout.
+pub(crate) fn evaluate_ok(exp: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
 fn units_in(out: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(out.join("units"))
         .unwrap()
@@ -63,12 +75,7 @@ pub(crate) fn whole() -> &'static (tempfile::TempDir, Vec<u8>) {
         let dir = tempdir();
         let exp = write_exp(dir.path(), TINY);
         let out = dir.path().join("out");
-        ok(&[
-            "evaluate",
-            exp.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        evaluate_ok(&exp, &out, &[]);
         let csv = std::fs::read(out.join("results.csv")).unwrap();
         (dir, csv)
     })
@@ -122,14 +129,7 @@ fn whole_run_writes_results_summary_figures_and_report() {
         .collect();
     assert!(keys.windows(2).all(|w| w[0] <= w[1]));
     // The plan sees every unit done.
-    let plan = ok(&[
-        "evaluate",
-        dir.path().join("exp.toml").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--plan",
-        "--json",
-    ]);
+    let plan = evaluate_ok(&dir.path().join("exp.toml"), &out, &["--plan", "--json"]);
     let plan: serde_json::Value = serde_json::from_str(&plan).unwrap();
     assert_eq!(plan["units"], 12);
     assert_eq!(plan["done"], 12);
@@ -147,14 +147,7 @@ fn shards_merge_byte_identical_and_split_evenly() {
         for i in (0..n).rev() {
             let before = units_in_or_empty(&out);
             let shard = format!("{i}/{n}");
-            let stdout = ok(&[
-                "evaluate",
-                exp.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--shard",
-                &shard,
-            ]);
+            let stdout = evaluate_ok(&exp, &out, &["--shard", &shard]);
             assert!(
                 !out.join("results.csv").exists(),
                 "a shard wrote a report: {stdout}"
@@ -242,12 +235,7 @@ fn resume_after_a_kill_equals_one_run() {
     let _ = child.kill();
     let _ = child.wait();
     let complete = units_in(&out).len();
-    let stdout = ok(&[
-        "evaluate",
-        exp.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let stdout = evaluate_ok(&exp, &out, &[]);
     let expected = format!(
         "computed {} units, {complete} already complete",
         12 - complete
@@ -417,12 +405,7 @@ fn initial_cols_restricts_the_initial_images_and_is_validated() {
     let dir = tempdir();
     let exp = write_exp(dir.path(), &format!("{base}initial_cols = [0, 6]\n"));
     let out = dir.path().join("out");
-    ok(&[
-        "evaluate",
-        exp.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    evaluate_ok(&exp, &out, &[]);
     let units = units_in(&out);
     assert_eq!(units.len(), 6, "{units:?}");
     for u in units {
@@ -461,20 +444,8 @@ fn initial_image_policies_narrow_the_later_initial_images_only() {
         let dir = tempdir();
         let exp = write_exp(dir.path(), text);
         let out = dir.path().join("out");
-        ok(&[
-            "evaluate",
-            exp.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let plan = ok(&[
-            "evaluate",
-            exp.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--plan",
-            "--json",
-        ]);
+        evaluate_ok(&exp, &out, &[]);
+        let plan = evaluate_ok(&exp, &out, &["--plan", "--json"]);
         let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
         // No Running buffer ran, so the Running-against-Fixed finding has nothing to check
         // (it once compared the Fixed curve with itself).
