@@ -3,7 +3,7 @@
 //! with an unsharded run. Where Slurm cannot start, the test fails with the reason under
 //! CI=1, and says why it did not run otherwise.
 
-use super::{ok, whole, write_exp, TINY};
+use super::{evaluate_ok, whole, write_exp, TINY};
 use crate::common::tempdir;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -72,19 +72,19 @@ fn slurm_array_and_dependent_report_match_an_unsharded_run() {
     let dir = tempdir();
     let exp = write_exp(dir.path(), TINY);
     let out = dir.path().join("out");
-    let printed = ok(&[
-        "evaluate",
-        exp.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--slurm",
-        "--cpus-per-task",
-        "1",
-        "--time",
-        "00:10:00",
-        "--max-parallel",
-        "4",
-    ]);
+    let printed = evaluate_ok(
+        &exp,
+        &out,
+        &[
+            "--slurm",
+            "--cpus-per-task",
+            "1",
+            "--time",
+            "00:10:00",
+            "--max-parallel",
+            "4",
+        ],
+    );
     let lines: Vec<&str> = printed.lines().collect();
     assert_eq!(lines.len(), 2, "{printed}");
     assert!(
