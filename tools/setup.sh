@@ -41,3 +41,6 @@ fi
 if ! python3 -c "import onnx, numpy" >/dev/null 2>&1; then
     python3 -m pip install -q onnx==1.23.2
 fi
+if ! python3 -c "import PIL" >/dev/null 2>&1; then
+    python3 -m pip install -q pillow==13.0.0
+fi

@@ -5,7 +5,8 @@
 //! The work is [`crate::score::interop`].
 
 use crate::score::backend::{make_engine, BackendChoice};
-use crate::score::interop::{load_inputs, lock_output, score_to_file, ScoreRequest};
+use crate::score::interop::{load_inputs, score_to_file, ScoreRequest};
+use crate::util::lock::lock_output;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -39,7 +40,7 @@ pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
     let inputs = [args.patches.as_path(), args.exemplars.as_path()];
     crate::util::paths::check_file_output("--out", &args.out, &inputs)?;
     // Held until the output is written: a second run writing the same file is refused.
-    let _lock = lock_output(&args.out, &inputs, &mut |n| eprintln!("{n}"))?;
+    let _lock = lock_output("--out", &args.out, &inputs, &mut |n| eprintln!("{n}"))?;
     let inputs = load_inputs(&ScoreRequest {
         patches: args.patches.clone(),
         exemplars: args.exemplars.clone(),

@@ -270,7 +270,13 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         inference: ran,
     };
     // Held until the store is finished: a second run on the same store is refused.
-    let _lock = crate::store::lock::OutputLock::acquire(&cfg.out, &mut |n| say(n, &mut notices))?;
+    let input_paths: Vec<&Path> = [cfg.model.as_path(), cfg.images.as_path()]
+        .into_iter()
+        .chain(entries.iter().map(|e| e.path.as_path()))
+        .collect();
+    let _lock = crate::util::lock::lock_output("--out", &cfg.out, &input_paths, &mut |n| {
+        say(n, &mut notices)
+    })?;
     let mut store = match PartialStore::find_with_inputs(&cfg.out, &job, &inputs)? {
         Resume::Continue(p) => Some(*p),
         Resume::Fresh { notice: Some(n) } => {

@@ -2,11 +2,12 @@
 //! with the per-class max, threshold, argmax and counts.
 //!
 //! Work is split into (image, row chunk) tasks over rayon's pool; each task runs one
-//! single-threaded SIMD sgemm into a thread-local scratch tile and reduces it at once, so
+//! single-threaded SIMD GEMM ([`super::gemm`]) into a thread-local scratch tile and reduces it at once, so
 //! the full score matrix never exists. The max of raw dots is scaled by the patch's inverse
 //! norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which normalises once per patch.
 
 use super::decide::{image_score, redecide_patches};
+use super::gemm::{gemm_nt, GemmKernel};
 use super::{
     decide, validate_job_dims, BackendKind, ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
 };
@@ -53,33 +54,6 @@ fn pack(classes: &[&ExemplarSet], dim: usize) -> Packed {
 
 thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-}
-
-/// `c[rows, n] = a[rows, k] · b[n, k]ᵀ`, row-major, single-threaded SIMD.
-pub fn gemm_nt(a: &[f32], b: &[f32], rows: usize, n: usize, k: usize, c: &mut [f32]) {
-    assert!(a.len() >= rows * k && b.len() >= n * k && c.len() >= rows * n);
-    if rows == 0 || n == 0 {
-        return;
-    }
-    // SAFETY: the asserts above bound every access of the strided views.
-    unsafe {
-        matrixmultiply::sgemm(
-            rows,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            1,
-            k as isize,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
 }
 
 impl CpuEngine {
@@ -158,7 +132,11 @@ impl ScoreEngine for CpuEngine {
     }
 
     fn describe(&self) -> String {
-        format!("cpu ({} threads)", rayon::current_num_threads())
+        format!(
+            "cpu ({} threads, {})",
+            rayon::current_num_threads(),
+            GemmKernel::best().as_str()
+        )
     }
 
     fn score_checked(

@@ -7,7 +7,6 @@
 use crate::score::tensors::{write_atomic, OutTensor, TensorFile};
 use crate::score::{ExemplarSet, Job, ScoreEngine, ScoreParams};
 use crate::store::PatchStore;
-use crate::util::lock::OutputLock;
 use crate::{Error, Result};
 use safetensors::Dtype;
 use std::path::{Path, PathBuf};
@@ -27,34 +26,6 @@ pub struct ScoreInputs {
     pub store: PatchStore,
     pub classes: Vec<ExemplarSet>,
     pub params: ScoreParams,
-}
-
-/// Locks the output file `out` (`--out`) before any work, for as long as the lock is held:
-/// its lock file is `OUT.lock` beside the file's real path (so every spelling of it shares
-/// one), a second writer is refused naming it, and a stale one is replaced with a notice.
-/// A lock file that would be one of `inputs` is refused, since taking it would overwrite it.
-pub fn lock_output(
-    out: &Path,
-    inputs: &[&Path],
-    notice: &mut dyn FnMut(String),
-) -> Result<OutputLock> {
-    let real = crate::util::paths::resolve(out);
-    let lock = crate::util::lock::lock_path(&real);
-    if let Some(input) = inputs
-        .iter()
-        .find(|i| crate::util::paths::resolve(i) == lock)
-    {
-        return Err(Error::config(
-            "--out",
-            out.display(),
-            format!(
-                "its lock file {} is the input {}; taking it would destroy it",
-                lock.display(),
-                input.display()
-            ),
-        ));
-    }
-    OutputLock::acquire(&real, notice)
 }
 
 /// Reads and checks every input of `args` (no scoring).

@@ -14,6 +14,7 @@ pub mod backend;
 pub mod bench;
 pub mod cpu;
 pub mod decide;
+pub mod gemm;
 pub mod gpu;
 pub mod interop;
 pub mod reference;

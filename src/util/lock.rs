@@ -36,6 +36,35 @@ pub fn lock_path(path: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// Locks the output file `out` (the flag `flag`) before any work, for as long as the lock is held:
+/// its lock file is `OUT.lock` beside the file's real path (so every spelling of it shares
+/// one), a second writer is refused naming it, and a stale one is replaced with a notice.
+/// A lock file that would be one of `inputs` is refused, since taking it would overwrite it.
+pub fn lock_output(
+    flag: &str,
+    out: &Path,
+    inputs: &[&Path],
+    notice: &mut dyn FnMut(String),
+) -> Result<OutputLock> {
+    let real = crate::util::paths::resolve(out);
+    let lock = lock_path(&real);
+    if let Some(input) = inputs
+        .iter()
+        .find(|i| crate::util::paths::resolve(i) == lock)
+    {
+        return Err(Error::config(
+            flag,
+            out.display(),
+            format!(
+                "its lock file {} is the input {}; taking it would destroy it",
+                lock.display(),
+                input.display()
+            ),
+        ));
+    }
+    OutputLock::acquire(&real, notice)
+}
+
 impl OutputLock {
     /// Takes the lock of `output`. A live holder is refused in one line naming the lock
     /// file and its pid; a stale lock file (its holder gone) is replaced, and `notice`

@@ -203,6 +203,17 @@ fn a_second_writer_is_refused_naming_the_lock_and_a_stale_lock_is_replaced() {
     assert!(!lock_path(&out).exists());
     assert_eq!(std::fs::read(&out).unwrap(), before);
     assert_eq!(snapshot(&imgs), inputs);
+
+    // An output whose lock file would be an input (here the images folder) is refused.
+    let imgs_lock = tmp.path().join("t.lock");
+    write_images(&imgs_lock, 44, 3, 28, 28);
+    let lock_inputs = snapshot(&imgs_lock);
+    assert_refused(
+        &embed("tokens_p.onnx", &imgs_lock, &tmp.path().join("t"), &[]),
+        &["--out", "its lock file", "is the input"],
+    );
+    assert_eq!(snapshot(&imgs_lock), lock_inputs);
+    assert!(!tmp.path().join("t").exists());
 }
 
 #[test]

@@ -236,7 +236,7 @@ impl ExperimentSpec {
                     cx.err(
                         &b.span(),
                         "backend",
-                        format!("{:?}: use auto, gpu or cpu", b.get_ref()),
+                        format!("{:?}: use auto, gpu, cpu or cpu-f32", b.get_ref()),
                     )
                 })?;
                 b.get_ref().to_ascii_lowercase()

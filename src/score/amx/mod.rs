@@ -15,8 +15,8 @@
 pub mod bf16;
 pub mod dnnl;
 
-use super::cpu::gemm_nt as sgemm_nt;
 use super::decide::{image_score, redecide_patches, set_decision};
+use super::gemm::gemm_nt as sgemm_nt;
 use super::{
     decide, validate_job_dims, BackendKind, ExemplarSet, ImageScore, Job, ScoreEngine, ScoreParams,
 };
