@@ -165,6 +165,9 @@ mod avx2 {
     }
 
     /// `c[i+r][j+s] = a[i+r] · b[j+s]` for `r < R`, `s < S`.
+    // Indexed loops on purpose: one `b` vector live at a time keeps the block in the 16
+    // ymm registers (loading all of `b` first, as iterators would, spills and halves speed).
+    #[allow(clippy::needless_range_loop)]
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     unsafe fn block<const R: usize, const S: usize>(a: &[f32], b: &[f32], c: &mut [f32], at: Span) {
@@ -187,9 +190,9 @@ mod avx2 {
             }
             t += 8;
         }
-        for r in 0..R {
-            for s in 0..S {
-                let mut dot = hsum(acc[r][s]);
+        for (r, row) in acc.iter().enumerate() {
+            for (s, &cell) in row.iter().enumerate() {
+                let mut dot = hsum(cell);
                 for u in t8..k {
                     dot = (*pa.add(r * k + u)).mul_add(*pb.add(s * k + u), dot);
                 }
