@@ -16,7 +16,7 @@ use crate::Result;
 use rayon::prelude::*;
 use std::cell::RefCell;
 
-/// Rows of one task; large enough that packing the exemplars costs little per GEMM.
+/// Rows of one task: enough work per task to amortise its set-up and the scratch tile.
 pub const DEFAULT_CHUNK_ROWS: usize = 512;
 
 /// The CPU backend. Uses rayon's global pool.
