@@ -37,10 +37,10 @@ pub struct ScoreArgs {
 }
 
 pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
-    let inputs = [args.patches.as_path(), args.exemplars.as_path()];
-    crate::util::paths::check_file_output("--out", &args.out, &inputs)?;
+    let input_paths = [args.patches.as_path(), args.exemplars.as_path()];
+    crate::util::paths::check_file_output("--out", &args.out, &input_paths)?;
     // Held until the output is written: a second run writing the same file is refused.
-    let _lock = lock_output("--out", &args.out, &inputs, &mut |n| eprintln!("{n}"))?;
+    let _lock = lock_output("--out", &args.out, &input_paths, &mut |n| eprintln!("{n}"))?;
     let inputs = load_inputs(&ScoreRequest {
         patches: args.patches.clone(),
         exemplars: args.exemplars.clone(),

@@ -212,13 +212,11 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
     };
 
     let entries = list_images(&cfg.images)?;
-    integrity::check_output(
-        "--out",
-        &cfg.out,
-        [cfg.model.as_path(), cfg.images.as_path()]
-            .into_iter()
-            .chain(entries.iter().map(|e| e.path.as_path())),
-    )?;
+    let input_paths: Vec<&Path> = [cfg.model.as_path(), cfg.images.as_path()]
+        .into_iter()
+        .chain(entries.iter().map(|e| e.path.as_path()))
+        .collect();
+    integrity::check_output("--out", &cfg.out, input_paths.iter().copied())?;
     let inputs: Vec<String> = entries
         .par_iter()
         .map(|e| {
@@ -270,10 +268,6 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         inference: ran,
     };
     // Held until the store is finished: a second run on the same store is refused.
-    let input_paths: Vec<&Path> = [cfg.model.as_path(), cfg.images.as_path()]
-        .into_iter()
-        .chain(entries.iter().map(|e| e.path.as_path()))
-        .collect();
     let _lock = crate::util::lock::lock_output("--out", &cfg.out, &input_paths, &mut |n| {
         say(n, &mut notices)
     })?;

@@ -2,9 +2,10 @@
 //! with the per-class max, threshold, argmax and counts.
 //!
 //! Work is split into (image, row chunk) tasks over rayon's pool; each task runs one
-//! single-threaded SIMD GEMM ([`super::gemm`]) into a thread-local scratch tile and reduces it at once, so
-//! the full score matrix never exists. The max of raw dots is scaled by the patch's inverse
-//! norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which normalises once per patch.
+//! single-threaded SIMD GEMM ([`super::gemm`]) into a thread-local scratch tile and
+//! reduces it at once, so the full score matrix never exists. The max of raw dots is scaled
+//! by the patch's inverse norm afterwards (`max(a·s) = a·max(s)` for `a ≥ 0`), which
+//! normalises once per patch.
 
 use super::decide::{image_score, redecide_patches};
 use super::gemm::{gemm_nt, GemmKernel};

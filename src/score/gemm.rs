@@ -18,7 +18,7 @@ pub enum GemmKernel {
 }
 
 impl GemmKernel {
-    /// The fastest kernel this CPU runs.
+    /// The fastest kernel this CPU runs (std caches the feature detection).
     pub fn best() -> Self {
         if Self::Avx2Fma.available() {
             Self::Avx2Fma
@@ -51,12 +51,7 @@ impl GemmKernel {
 
 /// `c[rows, n] = a[rows, k] · b[n, k]ᵀ`, row-major, single-threaded, on the best kernel.
 pub fn gemm_nt(a: &[f32], b: &[f32], rows: usize, n: usize, k: usize, c: &mut [f32]) {
-    gemm_nt_with(best_kernel(), a, b, rows, n, k, c)
-}
-
-fn best_kernel() -> GemmKernel {
-    static BEST: std::sync::OnceLock<GemmKernel> = std::sync::OnceLock::new();
-    *BEST.get_or_init(GemmKernel::best)
+    gemm_nt_with(GemmKernel::best(), a, b, rows, n, k, c)
 }
 
 /// [`gemm_nt`] on a chosen kernel; one this CPU lacks falls back to [`GemmKernel::Packing`].

@@ -36,9 +36,10 @@ pub fn lock_path(path: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// Locks the output file `out` (the flag `flag`) before any work, for as long as the lock is held:
-/// its lock file is `OUT.lock` beside the file's real path (so every spelling of it shares
-/// one), a second writer is refused naming it, and a stale one is replaced with a notice.
+/// Locks the output file `out` (the flag `flag`) before any work, for as long as the lock
+/// is held: its lock file is `OUT.lock` beside the file's real path (so every spelling of it
+/// shares one), a second writer is refused naming it, and a stale one is replaced with a
+/// notice.
 /// A lock file that would be one of `inputs` is refused, since taking it would overwrite it.
 pub fn lock_output(
     flag: &str,
