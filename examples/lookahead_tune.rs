@@ -5,8 +5,8 @@
 //!
 //! `cargo run --release --example lookahead_tune -- patchy 20 target+ec fixed \
 //!     h=4 h=5,flat=0.2 …` — each later argument is one variant, `key=value` pairs over
-//! the defaults (h, discount, ell, radius, kappa, flat, explore, window); `-` is the
-//! defaults.
+//! the defaults (h, discount, ell, radius, kappa, flat, explore, window); `-` is
+//! the defaults. A leading `--seed N` runs other trials than the evaluation's seed 0.
 
 use reefscout::score::backend::{make_engine, BackendChoice};
 use reefscout::sim::{hard_substrate_blocks, run_species, SimConfig};
@@ -39,7 +39,14 @@ fn variant(spec: &str) -> Lookahead {
 }
 
 fn main() -> reefscout::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let seed: u64 = if args.first().map(String::as_str) == Some("--seed") {
+        let s = args.get(1).and_then(|v| v.parse().ok()).expect("--seed N");
+        args.drain(..2);
+        s
+    } else {
+        0
+    };
     assert!(
         args.len() >= 5,
         "usage: SITE TRIALS SIGNAL BUFFER VARIANT..."
@@ -63,6 +70,7 @@ fn main() -> reefscout::Result<()> {
     let (engine, _) = make_engine(BackendChoice::CpuF32)?;
     let mut cfg = SimConfig::new(site.store.dim());
     cfg.trials = trials;
+    cfg.seed = seed;
     let greedy = planner_kind("greedy").expect("greedy");
     cfg.policies = vec![Policy::new(greedy, Some(signal), Some(mode))];
     for v in &variants {
@@ -70,7 +78,10 @@ fn main() -> reefscout::Result<()> {
             .push(Policy::new(Arc::new(variant(v)), Some(signal), Some(mode)));
     }
     let hard = hard_substrate_blocks(&site, &cfg)?;
-    println!("{} {} trials {} {}", site.name, trials, args[2], args[3]);
+    println!(
+        "{} {} trials {} {} seed {seed}",
+        site.name, trials, args[2], args[3]
+    );
     for species in 0..site.species.len() {
         let run = run_species(&site, species, &hard, engine.as_ref(), &cfg, &|_| {})?;
         for (i, c) in run.curves.iter().enumerate() {
