@@ -1,6 +1,7 @@
 //! Issue 12's check of the patchy site's premise that "in a gap neither the target nor its
 //! context is visible": per species, how much soft bottom the Fixed buffer took from the
-//! clicked image, and on how many off-reef cells EC then fires under that buffer.
+//! clicked image, and on how many off-reef cells EC (and Target) then fire under that
+//! buffer.
 //!
 //! `cargo run --release --example context_leak -- patchy [SEED]` (any synthetic site; the
 //! clicks are drawn as `evaluate` draws them at that seed, default 0).
@@ -59,7 +60,10 @@ fn main() -> reefscout::Result<()> {
         site.grid.cells(),
         100.0 * OFF_REEF
     );
-    println!("species | clicked image hard | Fixed buffer hard | off-reef cells where EC fires on ≥ half the centre block");
+    println!(
+        "species | clicked image hard | Fixed buffer hard | off-reef cells where EC fires \
+         (≥ half the centre block is context) | … where Target fires"
+    );
     for species in 0..site.species.len() {
         let run = run_species(&site, species, &hard, engine.as_ref(), &cfg, &|_| {})?;
         let image = run.clicks.image;
@@ -68,18 +72,24 @@ fn main() -> reefscout::Result<()> {
             .iter()
             .filter(|&&q| site.hard_substrate[image * patches + q as usize])
             .count();
-        let fires = off_reef
-            .iter()
-            .filter(|&&c| 2 * run.maps.context[c] as usize >= centre)
-            .count();
+        let fires = |counts: &[u32]| {
+            off_reef
+                .iter()
+                .filter(|&&c| 2 * counts[c] as usize >= centre)
+                .count()
+        };
+        let (ec, target) = (fires(&run.maps.context), fires(&run.maps.target));
+        let share = |n: usize| 100.0 * n as f64 / off_reef.len().max(1) as f64;
         println!(
-            "{} | {:.1}% | {} of {} | {} ({:.1}%)",
+            "{} | {:.1}% | {} of {} | {} ({:.1}%) | {} ({:.1}%)",
             site.species[species],
             100.0 * hard_share(image),
             sample_hard,
             run.context_sample.len(),
-            fires,
-            100.0 * fires as f64 / off_reef.len().max(1) as f64
+            ec,
+            share(ec),
+            target,
+            share(target)
         );
     }
     Ok(())
