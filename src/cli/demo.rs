@@ -72,15 +72,26 @@ pub struct SurveyArgs {
 }
 
 impl SurveyArgs {
-    /// Copies the settings into `cfg`.
-    pub fn apply(&self, cfg: &mut SimConfig) {
-        cfg.survey.stuck = self.stuck;
-        cfg.survey.context = ContextParams {
+    /// Checks the flags, naming them as typed, and copies the settings into `cfg`.
+    pub fn apply(&self, cfg: &mut SimConfig) -> crate::Result<()> {
+        let context = ContextParams {
             k: self.k,
             capacity: self.capacity,
             tau: self.tau,
         };
+        context.validate_named("--k", "--capacity")?;
+        cfg.survey.stuck = self.stuck;
+        cfg.survey.context = context;
+        Ok(())
     }
+}
+
+/// Checks `--trials` before the simulator's own check, which names its field `trials`.
+pub fn check_trials(trials: usize) -> crate::Result<()> {
+    if trials == 0 {
+        return Err(crate::Error::config("--trials", 0, "must be ≥ 1"));
+    }
+    Ok(())
 }
 
 impl DemoArgs {
@@ -105,11 +116,24 @@ impl DemoArgs {
                 "name at least one site",
             ));
         }
+        let (cells, patches) = (
+            self.grid as u128 * self.grid as u128,
+            self.patch_side as u128,
+        );
+        crate::util::memory::check_estimate(
+            &format!(
+                "--grid {} --patch-side {} --dim {}",
+                self.grid, self.patch_side, self.dim
+            ),
+            "one synthetic site's f32 embedding store",
+            cells * patches * patches * self.dim as u128 * 4,
+        )?;
         let mut sim = SimConfig::new(self.dim);
         sim.seed = self.seed;
+        check_trials(self.trials)?;
         sim.trials = self.trials;
         sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
-        self.survey.apply(&mut sim);
+        self.survey.apply(&mut sim)?;
         sim.validate()?;
         let sites = self
             .sites

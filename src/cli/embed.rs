@@ -64,6 +64,12 @@ pub fn config(args: &EmbedArgs) -> Result<EmbedConfig> {
     if args.batch == 0 {
         return Err(Error::config("--batch", 0, "must be at least 1"));
     }
+    let side = args.size as u128;
+    crate::util::memory::check_estimate(
+        &format!("--batch {} --size {}", args.batch, args.size),
+        "the model's input batch (f32, 3 channels)",
+        args.batch as u128 * 3 * side * side * 4,
+    )?;
     check_file("--model", &args.model)?;
     if !args.images.exists() {
         return Err(Error::config(

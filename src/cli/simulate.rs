@@ -66,9 +66,10 @@ impl SimulateArgs {
     pub fn to_config(&self) -> crate::Result<SimulateConfig> {
         let mut sim = SimConfig::new(1);
         sim.seed = self.seed;
+        super::demo::check_trials(self.trials)?;
         sim.trials = self.trials;
         sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
-        self.survey.apply(&mut sim);
+        self.survey.apply(&mut sim)?;
         sim.policies = parse_policies(&self.policies)?;
         sim.thresholds = Thresholds::from_slice("--sigma", &self.sigma)?;
         sim.validate()?;
@@ -87,6 +88,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let cfg = args.to_config()?;
     let prepared = simulate::prepare(&cfg)?;
+    let patches = prepared.loaded.site.store.patches();
+    let warnings = [
+        crate::survey::policy::empty_policies_notice("--policies", &args.policies),
+        crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches),
+    ];
+    for w in warnings.into_iter().flatten() {
+        eprintln!("{w}");
+    }
     let folder = simulate::begin_outputs(&cfg, &prepared, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {

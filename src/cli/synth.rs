@@ -54,7 +54,16 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         thumb_px: args.thumb_px,
     };
     let start = Instant::now();
-    let r = render_site(&spec, &args.out)?;
+    let canvas = spec.canvas_bytes().map_err(|e| name_flag(e, args))?;
+    crate::util::memory::check_estimate(
+        &format!(
+            "--grid {} --site-m {} --image-px {} --footprint-cells {}",
+            args.grid, args.site_m, args.image_px, args.footprint_cells
+        ),
+        "the orthomosaic and its label raster",
+        canvas,
+    )?;
+    let r = render_site(&spec, &args.out).map_err(|e| name_flag(e, args))?;
     println!(
         "rendered site {} into {}: {} images of {} px, orthomosaic {} px ({:.1} px/m), {} colonies, in {:.1} s",
         args.site.name(),
@@ -73,4 +82,26 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         .collect();
     println!("  ({})", phases.join(", "));
     Ok(())
+}
+
+/// A render setting's error, named by the flag and the value as the user typed them.
+fn name_flag(e: crate::Error, args: &SynthArgs) -> crate::Error {
+    let crate::Error::Config { field, value, why } = e else {
+        return e;
+    };
+    let (flag, typed) = match field.as_str() {
+        "grid" => ("--grid", args.grid.to_string()),
+        "site_m" => ("--site-m", args.site_m.to_string()),
+        "image_px" => ("--image-px", args.image_px.to_string()),
+        "footprint_cells" => ("--footprint-cells", args.footprint_cells.to_string()),
+        "jitter_m" => ("--jitter-cm", args.jitter_cm.to_string()),
+        "jpeg_quality" => ("--quality", args.quality.to_string()),
+        "thumb_px" => ("--thumb-px", args.thumb_px.to_string()),
+        _ => return crate::Error::Config { field, value, why },
+    };
+    crate::Error::Config {
+        field: flag.into(),
+        value: typed,
+        why,
+    }
 }

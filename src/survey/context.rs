@@ -84,28 +84,44 @@ impl Default for ContextParams {
 
 impl ContextParams {
     pub fn validate(&self) -> Result<()> {
+        self.validate_named("context k", "context capacity")
+    }
+
+    /// [`Self::validate`], naming K and M as the user wrote them (`--k`, `--capacity`).
+    pub fn validate_named(&self, k_name: &str, capacity_name: &str) -> Result<()> {
         if self.k == 0 {
-            return Err(Error::config("context k", self.k, "must be ≥ 1"));
+            return Err(Error::config(k_name, self.k, "must be ≥ 1"));
         }
         if self.capacity < self.k {
             return Err(Error::config(
-                "context capacity",
+                capacity_name,
                 self.capacity,
-                format!("must be ≥ k ({})", self.k),
+                format!("must be ≥ {k_name} ({})", self.k),
             ));
         }
         if !self.capacity.is_multiple_of(self.k) {
             return Err(Error::config(
-                "context capacity",
+                capacity_name,
                 self.capacity,
                 format!(
-                    "must be a multiple of k ({}): the buffer holds whole samples",
+                    "must be a multiple of {k_name} ({}): the buffer holds whole samples",
                     self.k
                 ),
             ));
         }
         Ok(())
     }
+}
+
+/// The warning for a K (`flag`) above the patches per image: every context sample then
+/// holds fewer than K patches.
+pub fn k_above_patches_notice(flag: &str, k: usize, patches: usize) -> Option<String> {
+    (k > patches).then(|| {
+        format!(
+            "warning: {flag} {k} is above the {patches} patches per image, so every context \
+             sample is short"
+        )
+    })
 }
 
 /// Names one sample: K non-target patches of one image, held by a [`SampleBank`].

@@ -294,6 +294,13 @@ pub fn parse_policy(flag: &str, item: &str) -> Result<Policy> {
     }
 }
 
+/// The warning for a `flag` that was given but names no policy (`--policies ""`), which
+/// runs the paper's set; `None` when it names one or was not given.
+pub fn empty_policies_notice(flag: &str, items: &[String]) -> Option<String> {
+    (!items.is_empty() && items.iter().all(|s| s.trim().is_empty()))
+        .then(|| format!("warning: {flag} names no policy, so the paper's policies run"))
+}
+
 /// Parses `--policies` (or an experiment file's `policies`); empty means
 /// [`Policy::paper`]. The lawnmower always runs, first: it sets the time budget.
 pub fn parse_policies(items: &[String]) -> Result<Vec<Policy>> {

@@ -1,5 +1,5 @@
 //! Utilities every stage shares and none owns: the atomic file and folder writers, the
-//! output lock, the checks that keep an output off the inputs, seed derivation and the
+//! output lock, the checks that keep an output off the inputs, the memory check, seed derivation and the
 //! sha256 helper. Everything here sits upstream of every other module.
 
 pub mod atomic;
@@ -7,5 +7,6 @@ pub mod dylib;
 pub mod folder;
 pub mod hash;
 pub mod lock;
+pub mod memory;
 pub mod paths;
 pub mod seeds;

@@ -750,3 +750,127 @@ fn evaluate_killed_at_random_moments_leaves_units_whole_and_the_report_old_or_ne
     assert!(!out.join(".lock").exists());
     assert_eq!(std::fs::read(&exp).unwrap(), exp_bytes);
 }
+
+#[test]
+fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--site",
+            s(&site),
+            "--species",
+            "gorgonia",
+            "--out",
+            s(out),
+            "--backend",
+            "cpu",
+        ];
+        args.extend_from_slice(extra);
+        reefscout(&args)
+    };
+    let out = tmp.path().join("out");
+    let refusals: [(&[&str], &[&str]); 3] = [
+        (&["--trials", "0"], &["invalid setting --trials=0", "≥ 1"]),
+        (&["--k", "0"], &["invalid setting --k=0", "≥ 1"]),
+        (
+            &["--k", "4", "--capacity", "6"],
+            &["invalid setting --capacity=6", "multiple of --k (4)"],
+        ),
+    ];
+    for (extra, fragments) in refusals {
+        assert_refused(&run(&out, extra), fragments);
+        assert!(!out.exists(), "{extra:?}: wrote {out:?}");
+        assert_eq!(snapshot(&site), inputs, "{extra:?}: an input changed");
+    }
+
+    // The small site's store has 9 patches per image.
+    let warned = tmp.path().join("warned");
+    let notices = assert_ok(&run(
+        &warned,
+        &[
+            "--trials",
+            "2",
+            "--k",
+            "16",
+            "--capacity",
+            "16",
+            "--policies",
+            "",
+        ],
+    ));
+    let empty = "warning: --policies names no policy, so the paper's policies run";
+    let above = "warning: --k 16 is above the 9 patches per image";
+    assert!(notices.contains(empty), "{notices}");
+    assert!(notices.contains(above), "{notices}");
+    let curves = std::fs::read_to_string(warned.join("curves.csv")).unwrap();
+    assert!(
+        curves.contains(",segmentation+target,"),
+        "the paper's set ran"
+    );
+
+    let quiet = tmp.path().join("quiet");
+    let notices = assert_ok(&run(
+        &quiet,
+        &[
+            "--trials",
+            "2",
+            "--k",
+            "4",
+            "--capacity",
+            "8",
+            "--policies",
+            "target",
+        ],
+    ));
+    assert!(
+        !notices.contains(empty) && !notices.contains(above),
+        "{notices}"
+    );
+    assert_eq!(snapshot(&site), inputs);
+}
+
+#[test]
+fn a_clicks_experiment_or_tensor_file_that_is_not_a_regular_file_is_refused_unread() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    let fifo = tmp.path().join("fifo");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let out = tmp.path().join("out");
+    // A FIFO would block a reader forever and /dev/zero never ends: both are refused
+    // before they are opened.
+    for bad in [fifo.as_path(), Path::new("/dev/zero")] {
+        let kind = if bad == fifo {
+            "a FIFO"
+        } else {
+            "a character device"
+        };
+        let o = simulate(&site, &out, &["--exemplars", s(bad)]);
+        assert_refused(&o, &[s(bad), "clicks file is not a regular file", kind]);
+        let o = reefscout(&["evaluate", s(bad), "--out", s(&out)]);
+        assert_refused(&o, &[s(bad), "experiment file is not a regular file", kind]);
+        let patches = site.join("embeddings.safetensors");
+        let scores = tmp.path().join("scores.safetensors");
+        for args in [
+            ["--patches", s(bad), "--exemplars", s(&patches)],
+            ["--patches", s(&patches), "--exemplars", s(bad)],
+        ] {
+            let mut argv = vec!["score", "--out", s(&scores)];
+            argv.extend_from_slice(&args);
+            let o = reefscout(&argv);
+            assert_refused(&o, &[s(bad), "tensor file is not a regular file", kind]);
+            assert!(!scores.exists());
+        }
+        assert!(!out.exists());
+        assert_eq!(snapshot(&site), inputs);
+    }
+}

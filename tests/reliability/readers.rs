@@ -360,3 +360,77 @@ fn list_defaults_parse_to_the_values_shown() {
     assert!(!o.status.success() && err.contains("nope"), "{err}");
     assert!(!err.contains("--backends"), "{err}");
 }
+
+#[test]
+fn size_flags_whose_buffers_cannot_fit_in_memory_are_refused_before_any_work() {
+    let tmp = tempdir();
+    let imgs = tmp.path().join("imgs");
+    write_pngs(&imgs, 1);
+    let before = snapshot(tmp.path());
+    let out = tmp.path().join("out");
+    let store = tmp.path().join("s.safetensors");
+    let model = fixture_model();
+    // Each estimate is petabytes, past any machine's memory.
+    let cases: [(Vec<&str>, &[&str]); 3] = [
+        (
+            vec![
+                "demo",
+                "--grid",
+                "100000",
+                "--dim",
+                "4096",
+                "--out",
+                s(&out),
+            ],
+            &[
+                "--grid 100000 --patch-side 37 --dim 4096",
+                "embedding store",
+                "of memory",
+            ],
+        ),
+        (
+            vec![
+                "synth",
+                "--site",
+                "patchy",
+                "--out",
+                s(&out),
+                "--grid",
+                "100000",
+                "--jitter-cm",
+                "0",
+            ],
+            &[
+                "--grid 100000 --site-m 20 --image-px 518",
+                "orthomosaic",
+                "of memory",
+            ],
+        ),
+        (
+            vec![
+                "embed",
+                "--model",
+                s(&model),
+                "--images",
+                s(&imgs),
+                "--out",
+                s(&store),
+                "--batch",
+                "1000000000",
+            ],
+            &["--batch 1000000000 --size 518", "input batch", "of memory"],
+        ),
+    ];
+    for (args, fragments) in cases {
+        let t0 = std::time::Instant::now();
+        let o = reefscout(&args);
+        let line = assert_refused(&o, fragments);
+        assert!(line.contains("TiB"), "compact size: {line}");
+        assert!(
+            t0.elapsed().as_secs() < 5,
+            "{args:?}: refused only after work"
+        );
+        assert!(!out.exists() && !store.exists(), "{args:?} wrote an output");
+        assert_eq!(snapshot(tmp.path()), before, "{args:?}: an input changed");
+    }
+}

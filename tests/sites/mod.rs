@@ -625,19 +625,31 @@ fn rendered_site_loads_and_is_deterministic() {
 fn synth_refuses_bad_settings_in_one_line() {
     let tmp = tempdir();
     let out = tmp.path().join("x");
-    let o = reefscout(&[
-        "synth",
-        "--site",
-        "uniform",
-        "--out",
-        out.to_str().unwrap(),
-        "--image-px",
-        "4",
-    ]);
-    assert!(!o.status.success());
-    assert_mentions(
-        &String::from_utf8_lossy(&o.stderr),
-        &["image_px", "16..=4096"],
-    );
-    assert!(!out.join("site.toml").exists());
+    // Each setting is named by its flag and the value as typed (centimetres for the jitter).
+    for (flag, value, fragments) in [
+        (
+            "--image-px",
+            "4",
+            ["invalid setting --image-px=4", "16..=4096"],
+        ),
+        (
+            "--jitter-cm",
+            "500",
+            ["invalid setting --jitter-cm=500", "half a cell"],
+        ),
+        ("--quality", "0", ["invalid setting --quality=0", "1..=100"]),
+    ] {
+        let o = reefscout(&[
+            "synth",
+            "--site",
+            "uniform",
+            "--out",
+            out.to_str().unwrap(),
+            flag,
+            value,
+        ]);
+        assert!(!o.status.success());
+        assert_mentions(&String::from_utf8_lossy(&o.stderr), &fragments);
+        assert!(!out.join("site.toml").exists());
+    }
 }

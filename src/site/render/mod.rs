@@ -78,6 +78,19 @@ impl RenderSpec {
         }
     }
 
+    /// Bytes of the orthomosaic canvas and its label raster (RGB plus one label byte per
+    /// pixel), the render's largest buffers, computed in f64 so that no setting overflows;
+    /// the settings are checked first.
+    pub fn canvas_bytes(&self) -> Result<u128> {
+        self.validate()?;
+        let cell_m = self.site_m / self.grid as f64;
+        let ppm = self.image_px as f64 / (cell_m * self.footprint_cells as f64);
+        let n = (self.site_m * ppm).round().max(self.grid as f64);
+        let margin = (self.image_px / 2) as f64 + (self.jitter_m * n / self.site_m).ceil() + 2.0;
+        let side = n + 2.0 * margin;
+        Ok((side * side * 4.0).min(u128::MAX as f64) as u128)
+    }
+
     fn validate(&self) -> Result<()> {
         if self.grid < 2 {
             return Err(Error::config("grid", self.grid, "must be ≥ 2"));
