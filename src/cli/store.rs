@@ -97,18 +97,13 @@ pub fn info(store: &StoreFile, json: bool) -> String {
     .join("\n")
 }
 
+/// The store's size, compact and exact: `3.5 GiB = 3800000000 bytes`.
 fn human_bytes(n: usize) -> String {
-    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
-    let mut v = n as f64;
-    let mut unit = 0;
-    while v >= 1024.0 && unit + 1 < UNITS.len() {
-        v /= 1024.0;
-        unit += 1;
-    }
-    if unit == 0 {
-        format!("{n} B")
+    let compact = crate::util::memory::human_bytes(n as u128);
+    if n < 1024 {
+        compact
     } else {
-        format!("{v:.1} {} = {n} bytes", UNITS[unit])
+        format!("{compact} = {n} bytes")
     }
 }
 

@@ -52,8 +52,8 @@ pub fn check_estimate(flags: &str, what: &str, bytes: u128) -> Result<()> {
     Ok(())
 }
 
-/// A byte count in the largest binary unit that keeps it at 1 or more, to 3 significant
-/// figures: `512 B`, `3.81 GiB`, `1.25e6 TiB`.
+/// A byte count in the largest binary unit that keeps it at 1 or more: `512 B`, `3.8 GiB`,
+/// and in exponent form past 10⁴ TiB, `1.25e6 TiB`.
 pub fn human_bytes(bytes: u128) -> String {
     const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
     let mut v = bytes as f64;
@@ -65,9 +65,7 @@ pub fn human_bytes(bytes: u128) -> String {
     match (unit, v) {
         (0, _) => format!("{bytes} B"),
         (_, v) if v >= 1e4 => format!("{v:.2e} {}", UNITS[unit]),
-        (_, v) if v >= 100.0 => format!("{v:.0} {}", UNITS[unit]),
-        (_, v) if v >= 10.0 => format!("{v:.1} {}", UNITS[unit]),
-        (_, v) => format!("{v:.2} {}", UNITS[unit]),
+        (_, v) => format!("{v:.1} {}", UNITS[unit]),
     }
 }
 
@@ -86,10 +84,10 @@ mod tests {
     #[test]
     fn byte_counts_print_compactly() {
         assert_eq!(human_bytes(512), "512 B");
-        assert_eq!(human_bytes(1536), "1.50 KiB");
-        assert_eq!(human_bytes(3_800_000_000), "3.54 GiB");
+        assert_eq!(human_bytes(1536), "1.5 KiB");
+        assert_eq!(human_bytes(3_800_000_000), "3.5 GiB");
         assert_eq!(human_bytes(40 << 30), "40.0 GiB");
-        assert_eq!(human_bytes(300 << 40), "300 TiB");
+        assert_eq!(human_bytes(300 << 40), "300.0 TiB");
         assert_eq!(human_bytes(u128::MAX), "3.09e26 TiB");
     }
 
