@@ -43,10 +43,11 @@ impl Error {
         }
     }
 
+    /// A setting out of range; a huge or tiny number is shown compactly ([`compact_number`]).
     pub fn config(field: impl Into<String>, value: impl ToString, why: impl Into<String>) -> Self {
         Error::Config {
             field: field.into(),
-            value: value.to_string(),
+            value: compact_number(value.to_string()),
             why: why.into(),
         }
     }
@@ -65,6 +66,25 @@ impl Error {
             why: why.into(),
         }
     }
+}
+
+/// `text` unchanged, unless it is a number written in more than 16 characters (`1e300` as
+/// f64 prints 301 digits): then its exponent form to 6 significant figures, trailing zeros
+/// dropped (`1e300`, `1.84467e19`, `3e-1`).
+pub fn compact_number(text: String) -> String {
+    if text.len() <= 16 {
+        return text;
+    }
+    let Ok(v) = text.parse::<f64>() else {
+        return text;
+    };
+    if !v.is_finite() {
+        return text;
+    }
+    let e = format!("{v:.5e}");
+    let (mantissa, exponent) = e.split_once('e').unwrap_or((&e, "0"));
+    let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+    format!("{mantissa}e{exponent}")
 }
 
 /// An error and its causes as one line, `outer: cause: …`, where a cause whose text its
@@ -113,6 +133,21 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn huge_and_tiny_numbers_print_compactly() {
+        use super::compact_number as c;
+        assert_eq!(c(1e300f64.to_string()), "1e300");
+        assert_eq!(c(u64::MAX.to_string()), "1.84467e19");
+        assert_eq!(c(1.5e-20f64.to_string()), "1.5e-20");
+        assert_eq!(c("0.30000000000000004".into()), "3e-1");
+        // Short numbers and words stay as written.
+        assert_eq!(c("123456789012".into()), "123456789012");
+        assert_eq!(c("0.000001".into()), "0.000001");
+        assert_eq!(c("a name that is long".into()), "a name that is long");
+        let e = super::Error::config("--site-m", 1e300f64, "must be small").to_string();
+        assert_eq!(e, "invalid setting --site-m=1e300: must be small");
+    }
+
     use super::*;
 
     #[test]

@@ -58,7 +58,10 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     crate::util::memory::check_estimate(
         &format!(
             "--grid {} --site-m {} --image-px {} --footprint-cells {}",
-            args.grid, args.site_m, args.image_px, args.footprint_cells
+            args.grid,
+            crate::error::compact_number(args.site_m.to_string()),
+            args.image_px,
+            args.footprint_cells
         ),
         "the orthomosaic and its label raster",
         canvas,
@@ -91,10 +94,16 @@ fn name_flag(e: crate::Error, args: &SynthArgs) -> crate::Error {
     };
     let (flag, typed) = match field.as_str() {
         "grid" => ("--grid", args.grid.to_string()),
-        "site_m" => ("--site-m", args.site_m.to_string()),
+        "site_m" => (
+            "--site-m",
+            crate::error::compact_number(args.site_m.to_string()),
+        ),
         "image_px" => ("--image-px", args.image_px.to_string()),
         "footprint_cells" => ("--footprint-cells", args.footprint_cells.to_string()),
-        "jitter_m" => ("--jitter-cm", args.jitter_cm.to_string()),
+        "jitter_m" => (
+            "--jitter-cm",
+            crate::error::compact_number(args.jitter_cm.to_string()),
+        ),
         "jpeg_quality" => ("--quality", args.quality.to_string()),
         "thumb_px" => ("--thumb-px", args.thumb_px.to_string()),
         _ => return crate::Error::Config { field, value, why },

@@ -638,6 +638,12 @@ fn synth_refuses_bad_settings_in_one_line() {
             ["invalid setting --jitter-cm=500", "half a cell"],
         ),
         ("--quality", "0", ["invalid setting --quality=0", "1..=100"]),
+        // A huge number prints compactly, as the user could have typed it.
+        (
+            "--site-m",
+            "1e300",
+            ["invalid setting --site-m=1e300", "1 cm to 100 m"],
+        ),
     ] {
         let o = reefscout(&[
             "synth",

@@ -102,6 +102,18 @@ impl RenderSpec {
                 "must be a finite number > 0",
             ));
         }
+        let cell_m = self.site_m / self.grid as f64;
+        if !(0.01..=100.0).contains(&cell_m) {
+            return Err(Error::config(
+                "site_m",
+                self.site_m,
+                format!(
+                    "makes cells of {} m over a grid of {}; a cell must be 1 cm to 100 m",
+                    crate::error::compact_number(cell_m.to_string()),
+                    self.grid
+                ),
+            ));
+        }
         if !(16..=4096).contains(&self.image_px) {
             return Err(Error::config(
                 "image_px",
@@ -121,7 +133,7 @@ impl RenderSpec {
             return Err(Error::config(
                 "jitter_m",
                 self.jitter_m,
-                format!("must be ≥ 0 and under half a cell ({half_cell} m)"),
+                format!("must be ≥ 0 and under half a cell ({half_cell:.4} m)"),
             ));
         }
         if !(1..=100).contains(&self.jpeg_quality) {
