@@ -41,6 +41,13 @@ pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
     crate::util::paths::check_file_output("--out", &args.out, &input_paths)?;
     // Held until the output is written: a second run writing the same file is refused.
     let _lock = lock_output("--out", &args.out, &input_paths, &mut |n| eprintln!("{n}"))?;
+    let removed = crate::util::atomic::remove_leftover_temps(&args.out);
+    if removed > 0 {
+        eprintln!(
+            "notice: removed {removed} unfinished temporary file(s) of a killed run beside {}",
+            args.out.display()
+        );
+    }
     let inputs = load_inputs(&ScoreRequest {
         patches: args.patches.clone(),
         exemplars: args.exemplars.clone(),

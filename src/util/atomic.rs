@@ -37,6 +37,40 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     Ok(())
 }
 
+/// Removes the temp files that a [`write_atomic`] of `path` killed mid-write left beside it
+/// (`.NAME.PID.N.tmp`). Call it only while holding `path`'s output lock, so that no live
+/// writer owns one. Returns how many it removed.
+pub fn remove_leftover_temps(path: &Path) -> usize {
+    let (Some(name), Some(dir)) = (path.file_name(), path.parent()) else {
+        return 0;
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.", name.to_string_lossy());
+    let Ok(entries) = fs::read_dir(dir) else {
+        return 0;
+    };
+    let is_ours = |file: &str| {
+        file.strip_prefix(&prefix)
+            .and_then(|rest| rest.strip_suffix(".tmp"))
+            .and_then(|ids| ids.split_once('.'))
+            .is_some_and(|(pid, n)| {
+                [pid, n]
+                    .iter()
+                    .all(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
+            })
+    };
+    entries
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+        .filter(|e| is_ours(&e.file_name().to_string_lossy()))
+        .filter(|e| fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 /// Creates a fresh, exclusively owned temp file next to the destination.
 fn create_temp(dir: &Path, file_name: &str) -> crate::Result<(PathBuf, File)> {
     loop {

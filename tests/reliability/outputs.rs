@@ -423,6 +423,28 @@ fn a_second_score_writing_the_same_file_is_refused_naming_the_lock() {
     assert!(!lock_path(&out).exists());
     assert_eq!(std::fs::read(&out).unwrap(), before);
 
+    // A killed run's temporary file beside the output is removed by the next run; other
+    // files that only look alike are kept.
+    let leftover = tmp.path().join(".scores.safetensors.4242.7.tmp");
+    let kept = [
+        ".other.safetensors.4242.0.tmp",
+        ".scores.safetensors.x.1.tmp",
+    ];
+    std::fs::write(&leftover, b"half").unwrap();
+    for k in kept {
+        std::fs::write(tmp.path().join(k), b"not ours").unwrap();
+    }
+    let notices = assert_ok(&score(&out, &patches));
+    assert!(
+        notices.contains("removed 1 unfinished temporary file(s) of a killed run"),
+        "{notices}"
+    );
+    assert!(!leftover.exists());
+    for k in kept {
+        assert_eq!(std::fs::read(tmp.path().join(k)).unwrap(), b"not ours");
+    }
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+
     // An output whose lock file would be an input: taking the lock would overwrite it.
     let p_lock = tmp.path().join("p.lock");
     std::fs::copy(&patches, &p_lock).unwrap();
