@@ -205,10 +205,11 @@ pub const MAX_TEXT_BYTES: u64 = 64 << 20;
 /// The largest label raster or thumbnail file read (1 GiB).
 pub const MAX_RASTER_FILE_BYTES: u64 = 1 << 30;
 
-/// Reads a text file of the site, refusing a non-regular file or one over
-/// [`MAX_TEXT_BYTES`] before reading it.
-fn read_text(path: &Path) -> Result<String> {
-    crate::embed::preprocess::check_regular_file(path, "file", MAX_TEXT_BYTES)?;
+/// Reads a text input (a site's `site.toml` or `cameras.csv`, a clicks file, an experiment
+/// file), refusing a non-regular file or one over [`MAX_TEXT_BYTES`] before reading it;
+/// `what` names the kind of file in the message.
+pub fn read_text(path: &Path, what: &str) -> Result<String> {
+    crate::embed::preprocess::check_regular_file(path, what, MAX_TEXT_BYTES)?;
     std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))
 }
 
@@ -415,7 +416,7 @@ impl SiteDir {
 
     fn load_with(dir: &Path, need_ground_truth: bool) -> Result<SiteDir> {
         let manifest_path = dir.join(SITE_TOML);
-        let text = read_text(&manifest_path)?;
+        let text = read_text(&manifest_path, "file")?;
         let Manifest {
             toml,
             ground_truth,
@@ -813,7 +814,7 @@ impl SiteDir {
 
 /// Reads and validates `cameras.csv` against the grid (site frame, `origin` south-west).
 fn read_cameras(path: &Path, grid: &Grid, origin: (f64, f64)) -> Result<Vec<Camera>> {
-    parse_cameras(path, &read_text(path)?, grid, origin)
+    parse_cameras(path, &read_text(path, "file")?, grid, origin)
 }
 
 /// Parses and checks the text of `cameras.csv` against the grid (site frame, `origin`

@@ -23,7 +23,7 @@ pub struct Experiment {
 
 impl Experiment {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = super::spec::read_experiment_file(path)?;
+        let text = crate::site::manifest::read_text(path, "experiment file")?;
         let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
         let spec = ExperimentSpec::parse(&text, &abs)?;
         Ok(Self {

@@ -197,21 +197,10 @@ impl Ctx<'_> {
     }
 }
 
-/// An experiment file's text: refused unread if it is not a regular file or is over
-/// [`crate::site::manifest::MAX_TEXT_BYTES`].
-pub fn read_experiment_file(path: &Path) -> Result<String> {
-    crate::embed::preprocess::check_regular_file(
-        path,
-        "experiment file",
-        crate::site::manifest::MAX_TEXT_BYTES,
-    )?;
-    std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))
-}
-
 impl ExperimentSpec {
     /// Reads and validates an experiment file.
     pub fn load(path: &Path) -> Result<ExperimentSpec> {
-        let text = read_experiment_file(path)?;
+        let text = crate::site::manifest::read_text(path, "experiment file")?;
         let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
         Self::parse(&text, &abs)
     }
