@@ -4,8 +4,9 @@
 use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
+use crate::sim::budget::{cache_bytes, check_trials_fit, default_cache_mib, synthetic_store_bytes};
 use crate::sim::curves::TABLE_TIMES;
-use crate::sim::{cache_bytes, SimConfig, DEFAULT_CACHE_MIB};
+use crate::sim::SimConfig;
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
@@ -48,10 +49,11 @@ pub struct DemoArgs {
     /// bundled descriptor model through ONNX Runtime, then replayed).
     #[arg(long)]
     pub no_imagery: bool,
-    /// Memory cap of the simulator's pair-score cache, in MiB; past it, scores are evicted
-    /// and computed again when needed (same results, more scoring).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_CACHE_MIB)]
-    pub cache_mib: usize,
+    /// Memory cap of the simulator's pair-score cache, in MiB (default 4096, or half this
+    /// machine's memory if less); past it, scores are evicted and computed again when
+    /// needed (same results, more scoring).
+    #[arg(long, value_name = "N")]
+    pub cache_mib: Option<usize>,
 }
 
 /// The survey settings `demo` and `simulate` share: the context buffer and the stuck rule.
@@ -116,25 +118,35 @@ impl DemoArgs {
                 "name at least one site",
             ));
         }
-        let (cells, patches) = (
-            self.grid as u128 * self.grid as u128,
-            self.patch_side as u128,
-        );
         crate::util::memory::check_estimate(
             &format!(
                 "--grid {} --patch-side {} --dim {}",
                 self.grid, self.patch_side, self.dim
             ),
             "one synthetic site's f32 embedding store",
-            cells * patches * patches * self.dim as u128 * 4,
+            synthetic_store_bytes(self.grid, self.patch_side, self.dim),
         )?;
         let mut sim = SimConfig::new(self.dim);
         sim.seed = self.seed;
         check_trials(self.trials)?;
         sim.trials = self.trials;
-        sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
+        sim.cache_bytes = cache_bytes(
+            "--cache-mib",
+            self.cache_mib.unwrap_or_else(default_cache_mib),
+        )?;
         self.survey.apply(&mut sim)?;
         sim.validate()?;
+        let grid = crate::site::Grid {
+            rows: self.grid,
+            cols: self.grid,
+            cell_m: 1.0,
+        };
+        check_trials_fit(
+            &format!("--trials {} --grid {}", self.trials, self.grid),
+            &grid,
+            &sim.policies,
+            self.trials,
+        )?;
         let sites = self
             .sites
             .iter()

@@ -31,7 +31,8 @@ pub struct EvaluateArgs {
     /// Scoring backend; overrides the file's `backend`.
     #[arg(long, value_enum)]
     pub backend: Option<BackendChoice>,
-    /// Memory cap of the simulator's pair-score cache per unit, in MiB (default 4096);
+    /// Memory cap of the simulator's pair-score cache per unit, in MiB (default 4096, or
+    /// half this machine's memory if less);
     /// past it, scores are evicted and computed again when needed (same results).
     #[arg(long, value_name = "N")]
     pub cache_mib: Option<usize>,
@@ -74,8 +75,11 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         anyhow::bail!("give EXP.toml and --out DIR");
     };
     let mut exp = Experiment::read(path)?;
+    for w in exp.preflight()? {
+        eprintln!("{w}");
+    }
     if let Some(mib) = args.cache_mib {
-        exp.spec.cache_bytes = crate::sim::cache_bytes("--cache-mib", mib)?;
+        exp.spec.cache_bytes = crate::sim::budget::cache_bytes("--cache-mib", mib)?;
     }
     if args.plan {
         return print_plan(&ev::plan(&exp.spec, out)?, args.json);

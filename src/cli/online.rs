@@ -86,6 +86,10 @@ impl OnlineArgs {
 pub fn run(args: &OnlineArgs) -> anyhow::Result<()> {
     let cfg = args.to_config()?;
     let site = OnlineSite::load(&cfg.site)?;
+    let patches = site.patches.patches();
+    if let Some(w) = crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches) {
+        eprintln!("{w}");
+    }
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");

@@ -6,8 +6,9 @@ use crate::cli::demo::SurveyArgs;
 use crate::experiment::simulate::{self, SimulateConfig};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
+use crate::sim::budget::{cache_bytes, default_cache_mib};
 use crate::sim::curves::TABLE_TIMES;
-use crate::sim::{cache_bytes, SimConfig, DEFAULT_CACHE_MIB};
+use crate::sim::SimConfig;
 use crate::survey::policy::parse_policies;
 use crate::survey::scorer::Thresholds;
 use anyhow::Context;
@@ -55,10 +56,11 @@ pub struct SimulateArgs {
     /// Also write every trial's path as CSV (`policy,context,trial,step,row,col`).
     #[arg(long)]
     pub trajectories: Option<PathBuf>,
-    /// Memory cap of the simulator's pair-score cache, in MiB; past it, scores are evicted
-    /// and computed again when needed (same results, more scoring).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_CACHE_MIB)]
-    pub cache_mib: usize,
+    /// Memory cap of the simulator's pair-score cache, in MiB (default 4096, or half this
+    /// machine's memory if less); past it, scores are evicted and computed again when
+    /// needed (same results, more scoring).
+    #[arg(long, value_name = "N")]
+    pub cache_mib: Option<usize>,
 }
 
 impl SimulateArgs {
@@ -68,7 +70,10 @@ impl SimulateArgs {
         sim.seed = self.seed;
         super::demo::check_trials(self.trials)?;
         sim.trials = self.trials;
-        sim.cache_bytes = cache_bytes("--cache-mib", self.cache_mib)?;
+        sim.cache_bytes = cache_bytes(
+            "--cache-mib",
+            self.cache_mib.unwrap_or_else(default_cache_mib),
+        )?;
         self.survey.apply(&mut sim)?;
         sim.policies = parse_policies(&self.policies)?;
         sim.thresholds = Thresholds::from_slice("--sigma", &self.sigma)?;
@@ -92,6 +97,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let warnings = [
         crate::survey::policy::empty_policies_notice("--policies", &args.policies),
         crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches),
+        (prepared.loaded.thumbnail_warning.as_ref()).map(|w| format!("warning: {w}")),
     ];
     for w in warnings.into_iter().flatten() {
         eprintln!("{w}");

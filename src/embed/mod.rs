@@ -78,7 +78,7 @@ fn list_dir(dir: &Path) -> Result<Vec<ImageEntry>> {
         }
         // An image name that is not a regular file (a FIFO would block the reader, a
         // device never ends) is refused rather than skipped or read.
-        preprocess::check_regular_file(&path, "image", preprocess::MAX_FILE_BYTES)?;
+        crate::util::inputs::check_regular_file(&path, "image", preprocess::MAX_FILE_BYTES)?;
         let name = entry.file_name().into_string().map_err(|n| {
             Error::format(
                 dir.join(&n),
@@ -92,7 +92,7 @@ fn list_dir(dir: &Path) -> Result<Vec<ImageEntry>> {
 }
 
 fn list_file(list: &Path) -> Result<Vec<ImageEntry>> {
-    preprocess::check_regular_file(list, "image list", MAX_LIST_BYTES)?;
+    crate::util::inputs::check_regular_file(list, "image list", MAX_LIST_BYTES)?;
     let text = std::fs::read_to_string(list).map_err(|e| Error::io("read image list", list, e))?;
     let base = list.parent().unwrap_or(Path::new(""));
     let mut seen = std::collections::HashMap::new();

@@ -59,33 +59,6 @@ fn header_limits() -> image::Limits {
     limits
 }
 
-/// Refuses a path that is not a regular file (a directory, FIFO, device or socket; a
-/// symlink is followed) or a file over `max_bytes`, before it is opened: opening a FIFO
-/// blocks, and a device never ends. `what` names the kind of file in the message.
-pub fn check_regular_file(path: &Path, what: &str, max_bytes: u64) -> Result<u64> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io("read", path, e))?;
-    if !meta.is_file() {
-        return Err(Error::format(
-            path,
-            format!(
-                "{what} is not a regular file (it is {})",
-                crate::util::paths::file_kind(&meta)
-            ),
-        ));
-    }
-    if meta.len() > max_bytes {
-        return Err(Error::format(
-            path,
-            format!(
-                "{what} is {} bytes, over the {} byte limit",
-                meta.len(),
-                max_bytes
-            ),
-        ));
-    }
-    Ok(meta.len())
-}
-
 /// Refuses a header whose claimed size would need more than [`MAX_DECODED_BYTES`] once
 /// decoded, or a side over [`MAX_IMAGE_SIDE`], naming the file and the size claimed.
 fn check_claimed_size(path: &Path, w: u32, h: u32, bytes: u64) -> Result<()> {
@@ -174,7 +147,7 @@ pub fn pixel_to_patch(
 /// whose last two bytes are its end-of-image marker is not read further (the decode checks
 /// it fully); any other JPEG is walked whole.
 pub fn check_header(path: &Path) -> Result<(u32, u32)> {
-    check_regular_file(path, "image", MAX_FILE_BYTES)?;
+    crate::util::inputs::check_regular_file(path, "image", MAX_FILE_BYTES)?;
     let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
     let mut reader = ImageReader::new(BufReader::new(file))
         .with_guessed_format()
@@ -217,7 +190,7 @@ fn truncated_jpeg(path: &Path) -> Error {
 
 /// Reads a whole image file, refusing a non-regular file or one over [`MAX_FILE_BYTES`].
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    check_regular_file(path, "image", MAX_FILE_BYTES)?;
+    crate::util::inputs::check_regular_file(path, "image", MAX_FILE_BYTES)?;
     let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
     let mut bytes = Vec::new();
     // The file may grow after the check; never read past the limit.

@@ -22,7 +22,7 @@ struct ClicksFile {
 /// Reads a clicks file and maps it onto the site: the image by name, pixel clicks through the
 /// store's resize and centre crop onto patch indices (duplicates merged, order kept).
 pub fn read_clicks(path: &Path, site: &SiteDir, size: u32, patch: u32) -> Result<Clicks> {
-    let text = crate::site::manifest::read_text(path, "clicks file")?;
+    let text = crate::util::inputs::read_text(path, "clicks file")?;
     let images: Vec<&str> = site.cameras.iter().map(|c| c.image.as_str()).collect();
     parse_clicks(
         path,

@@ -39,6 +39,12 @@ pub fn prepare(cfg: &SimulateConfig) -> Result<Prepared> {
     let (dir, store) = (&loaded.dir, &loaded.store);
     let species = dir.species_index(&cfg.species)?;
     let mut sim = cfg.sim.clone();
+    crate::sim::budget::check_trials_fit(
+        &format!("--trials {} on site {}", sim.trials, loaded.site.name),
+        &loaded.site.grid,
+        &sim.policies,
+        sim.trials,
+    )?;
     sim.epsilon = ScoreParams::epsilon_for_dim(loaded.site.store.dim());
     if let Some(path) = &cfg.exemplars {
         let meta = store.meta();

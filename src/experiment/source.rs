@@ -5,7 +5,7 @@
 use crate::site::manifest::SiteDir;
 use crate::site::Site;
 use crate::store::file::StoreFile;
-use crate::{Error, Result};
+use crate::Result;
 use std::path::Path;
 
 /// A loaded site, ready for the simulator, with its orthomosaic thumbnail where it has one.
@@ -14,6 +14,8 @@ pub struct LoadedSite {
     pub dir: SiteDir,
     pub store: StoreFile,
     pub thumbnail: Option<image::RgbImage>,
+    /// Why a thumbnail the site names is not there (it does not decode): the run goes on.
+    pub thumbnail_warning: Option<String>,
 }
 
 /// Loads a site directory and its embedding store, in camera order.
@@ -23,19 +25,15 @@ pub fn load_site(dir: &Path) -> Result<LoadedSite> {
     let order = site_dir.store_order(&store.meta().job.images, &site_dir.store_path)?;
     let patches = store.patch_store(&order)?;
     let site = site_dir.into_site(patches)?;
-    let thumbnail = site_dir
-        .thumbnail
-        .as_ref()
-        .map(|p| {
-            image::open(p)
-                .map(|i| i.to_rgb8())
-                .map_err(|e| Error::format(p, format!("[images] thumbnail: not an image: {e}")))
-        })
-        .transpose()?;
+    let (thumbnail, thumbnail_warning) = match site_dir.read_thumbnail() {
+        Ok(t) => (t.map(|i| i.to_rgb8()), None),
+        Err(e) => (None, Some(SiteDir::thumbnail_warning(e))),
+    };
     Ok(LoadedSite {
         site,
         dir: site_dir,
         store,
         thumbnail,
+        thumbnail_warning,
     })
 }

@@ -15,7 +15,7 @@ pub struct TensorFile {
 
 impl TensorFile {
     pub fn read(path: &Path) -> Result<Self> {
-        crate::util::memory::check_file_fits(path, "tensor file")?;
+        crate::util::inputs::check_file_fits(path, "tensor file")?;
         let bytes = std::fs::read(path).map_err(|e| Error::io("read", path, e))?;
         // Parse once here so a corrupt header is reported before any other check.
         SafeTensors::deserialize(&bytes)

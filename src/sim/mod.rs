@@ -4,6 +4,7 @@
 //! image of its cell through the shared [`PairCache`], and rewards each first-visited cell
 //! with its ground-truth target area.
 
+pub mod budget;
 pub mod clicks;
 pub mod curves;
 pub mod pairs;
@@ -46,20 +47,9 @@ pub struct SimConfig {
     /// The operator's clicks for the species being run; `None` simulates them from ground
     /// truth (default).
     pub given_clicks: Option<Clicks>,
-    /// Byte cap of the pair-score and observation caches (default [`DEFAULT_CACHE_MIB`]
+    /// Byte cap of the pair-score and observation caches (default [`budget::default_cache_mib`]
     /// MiB); past it entries are evicted and re-scored when needed, with the same results.
     pub cache_bytes: usize,
-}
-
-/// The default cache cap in MiB: with a d=768 site's 3.8 GB store (and its 1.9 GB bf16 copy
-/// on AMX) it keeps one run under 10 GB, so it fits a 2-core, 24 GiB machine with room.
-pub const DEFAULT_CACHE_MIB: usize = 4096;
-
-/// The cache cap in bytes for `mib` MiB, as `flag` gives it: at least 1 MiB.
-pub fn cache_bytes(flag: &str, mib: usize) -> Result<usize> {
-    mib.checked_mul(1 << 20)
-        .filter(|_| mib >= 1)
-        .ok_or_else(|| Error::config(flag, mib, "must be a size in MiB, ≥ 1"))
 }
 
 impl SimConfig {
@@ -74,7 +64,7 @@ impl SimConfig {
             head: HeadParams::default(),
             policies: Policy::paper(),
             given_clicks: None,
-            cache_bytes: DEFAULT_CACHE_MIB << 20,
+            cache_bytes: budget::default_cache_mib() << 20,
         }
     }
 

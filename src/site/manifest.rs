@@ -200,18 +200,8 @@ fn toml_error(path: &Path, text: &str, e: &toml::de::Error) -> Error {
     }
 }
 
-/// The largest `site.toml` or `cameras.csv` read (64 MiB); a bigger one is refused unread.
-pub const MAX_TEXT_BYTES: u64 = 64 << 20;
 /// The largest label raster or thumbnail file read (1 GiB).
 pub const MAX_RASTER_FILE_BYTES: u64 = 1 << 30;
-
-/// Reads a text input (a site's `site.toml` or `cameras.csv`, a clicks file, an experiment
-/// file), refusing a non-regular file or one over [`MAX_TEXT_BYTES`] before reading it;
-/// `what` names the kind of file in the message.
-pub fn read_text(path: &Path, what: &str) -> Result<String> {
-    crate::embed::preprocess::check_regular_file(path, what, MAX_TEXT_BYTES)?;
-    std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))
-}
 
 /// The manifest's contents, parsed and checked on their own (no other file is read).
 #[derive(Debug)]
@@ -416,7 +406,7 @@ impl SiteDir {
 
     fn load_with(dir: &Path, need_ground_truth: bool) -> Result<SiteDir> {
         let manifest_path = dir.join(SITE_TOML);
-        let text = read_text(&manifest_path, "file")?;
+        let text = crate::util::inputs::read_text(&manifest_path, "file")?;
         let Manifest {
             toml,
             ground_truth,
@@ -577,16 +567,23 @@ impl SiteDir {
             ));
         }
         out.extend(self.undeclared_labels_warning(&counts));
-        if let Some(t) = &self.thumbnail {
-            let decoded =
-                crate::embed::preprocess::check_regular_file(t, "thumbnail", MAX_RASTER_FILE_BYTES)
-                    .and_then(|_| std::fs::read(t).map_err(|e| Error::io("read", t, e)))
-                    .and_then(|b| decode_limited(t, &b, "thumbnail"));
-            if let Err(e) = decoded {
-                out.push(format!("{e}; the figures go without it"));
-            }
-        }
+        out.extend(self.read_thumbnail().err().map(Self::thumbnail_warning));
         out
+    }
+
+    /// The orthomosaic thumbnail, decoded within the image limits, where the site has one.
+    pub fn read_thumbnail(&self) -> Result<Option<image::DynamicImage>> {
+        let Some(t) = &self.thumbnail else {
+            return Ok(None);
+        };
+        crate::util::inputs::check_regular_file(t, "thumbnail", MAX_RASTER_FILE_BYTES)?;
+        let bytes = std::fs::read(t).map_err(|e| Error::io("read", t, e))?;
+        decode_limited(t, &bytes, "thumbnail").map(Some)
+    }
+
+    /// What [`SiteDir::read_thumbnail`]'s error means for a run: it goes on without it.
+    pub fn thumbnail_warning(e: Error) -> String {
+        format!("{e}; the figures go without it")
     }
 
     /// Label values that occur in the raster but that `site.toml` declares nowhere (as a
@@ -814,7 +811,12 @@ impl SiteDir {
 
 /// Reads and validates `cameras.csv` against the grid (site frame, `origin` south-west).
 fn read_cameras(path: &Path, grid: &Grid, origin: (f64, f64)) -> Result<Vec<Camera>> {
-    parse_cameras(path, &read_text(path, "file")?, grid, origin)
+    parse_cameras(
+        path,
+        &crate::util::inputs::read_text(path, "file")?,
+        grid,
+        origin,
+    )
 }
 
 /// Parses and checks the text of `cameras.csv` against the grid (site frame, `origin`
@@ -914,7 +916,7 @@ pub fn parse_cameras(
 
 /// Reads an 8-bit greyscale label raster and checks its aspect against the grid.
 fn read_labels(path: &Path, grid: &Grid) -> Result<LabelRaster> {
-    crate::embed::preprocess::check_regular_file(path, "label raster", MAX_RASTER_FILE_BYTES)?;
+    crate::util::inputs::check_regular_file(path, "label raster", MAX_RASTER_FILE_BYTES)?;
     let bytes = std::fs::read(path).map_err(|e| Error::io("read", path, e))?;
     decode_labels(path, &bytes, grid)
 }

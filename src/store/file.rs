@@ -271,7 +271,7 @@ impl StoreMeta {
 /// Maps a whole file read-only.
 fn map_file(path: &Path) -> Result<memmap2::Mmap> {
     // Opening a FIFO would block; a device cannot be mapped as a store.
-    crate::embed::preprocess::check_regular_file(path, "store", u64::MAX)?;
+    crate::util::inputs::check_regular_file(path, "store", u64::MAX)?;
     let file = File::open(path).map_err(|e| Error::io("open", path, e))?;
     // SAFETY: the map is read-only; a store is only ever replaced by rename, never rewritten
     // in place, so the mapped bytes do not change under us.

@@ -99,7 +99,7 @@ impl OutputLock {
             match tried {
                 Ok(()) => {}
                 Err(TryLockError::WouldBlock) => {
-                    let holder = read_pid(&mut file)
+                    let holder = holder_pid(&mut file)
                         .map_or_else(|| "other runs (shards)".to_string(), |p| format!("pid {p}"));
                     return Err(Error::format(
                         &path,
@@ -158,6 +158,19 @@ impl Drop for OutputLock {
         }
         let _ = self.file.unlock();
     }
+}
+
+/// The pid of a lock file's live holder. An exclusive holder writes it just after taking
+/// the lock, so an empty file is read again for a moment before it is taken to mean shared
+/// holders (who write none).
+fn holder_pid(file: &mut File) -> Option<u32> {
+    for _ in 0..20 {
+        if let Some(pid) = read_pid(file) {
+            return Some(pid);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    None
 }
 
 /// The pid written in a lock file, if it holds one.

@@ -1,8 +1,8 @@
-//! The machine's memory, so that a file read whole or a buffer that flags size is refused
-//! up front when it cannot fit, with a message naming what asked for it.
+//! The machine's memory, so that a buffer that flags size (or a file read whole, see
+//! [`crate::util::inputs`]) is refused up front when it cannot fit, with a message naming
+//! what asked for it.
 
 use crate::{Error, Result};
-use std::path::Path;
 
 /// Physical memory in bytes (`MemTotal` of `/proc/meminfo`), or `None` where it cannot be
 /// read (not Linux): callers then apply only their own fixed limits.
@@ -15,21 +15,6 @@ fn parse_mem_total(meminfo: &str) -> Option<u64> {
     let line = meminfo.lines().find(|l| l.starts_with("MemTotal:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     kib.checked_mul(1024)
-}
-
-/// Refuses reading the regular file `path` whole when it is larger than the machine's
-/// memory; `what` names the kind of file. Returns its size.
-pub fn check_file_fits(path: &Path, what: &str) -> Result<u64> {
-    let size = crate::embed::preprocess::check_regular_file(path, what, u64::MAX)?;
-    if let Some(total) = total_bytes() {
-        if size > total {
-            return Err(Error::format(
-                path,
-                format!("{what} is {size} bytes, more than this machine's {total} bytes of memory"),
-            ));
-        }
-    }
-    Ok(size)
 }
 
 /// Refuses settings whose largest buffer, an estimate of `bytes` (computed wide, so no

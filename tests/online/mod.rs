@@ -142,6 +142,9 @@ impl PlannerKind for EastThenSouth {
     fn build(&self, _grid: &Grid, _stuck: StuckRule) -> Box<dyn Planner> {
         Box::new(EastThenSouth)
     }
+    fn state_bytes(&self, _grid: &Grid) -> u128 {
+        0
+    }
 }
 
 impl Planner for EastThenSouth {

@@ -2,7 +2,9 @@
 //! integrity (a changed image or changed partial rows are never continued), the store lock
 //! against a second writer and after a killed one, and kills at random moments.
 
-use super::{assert_ok, assert_refused, plant_stale_lock, s, snapshot};
+use super::{
+    assert_ok, assert_refused, plant_stale_lock, race, s, second_while_first_runs, snapshot,
+};
 use crate::common::{reefscout, rng, tempdir};
 use crate::embed::{fixture, have_onnxruntime, write_images};
 use rand::Rng;
@@ -291,5 +293,57 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
     assert_eq!(std::fs::read(&out).unwrap(), want);
     assert!(!partial_path(&out).exists() && !progress_path(&out).exists());
     assert!(!lock_path(&out).exists());
+    assert_eq!(snapshot(&imgs), inputs);
+}
+
+#[test]
+fn two_real_embeds_of_one_store_leave_one_whole_store_and_the_second_is_told_the_lock() {
+    if !have_onnxruntime(
+        "two_real_embeds_of_one_store_leave_one_whole_store_and_the_second_is_told_the_lock",
+    ) {
+        return;
+    }
+    let tmp = tempdir();
+    let imgs = tmp.path().join("imgs");
+    write_images(&imgs, 47, 40, 1400, 1100);
+    let inputs = snapshot(&imgs);
+    let model = fixture("tokens_reg4.onnx");
+    let out = tmp.path().join("s.safetensors");
+    let args: Vec<String> = [
+        "embed",
+        "--model",
+        s(&model),
+        "--images",
+        s(&imgs),
+        "--out",
+        s(&out),
+        "--size",
+        "112",
+        "--batch",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec();
+    let lone = tmp.path().join("lone.safetensors");
+    let mut lone_args = args.clone();
+    lone_args[6] = s(&lone).to_string();
+    assert_ok(&reefscout(
+        &lone_args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    let whole = std::fs::read(&lone).unwrap();
+    let check = || {
+        assert_eq!(
+            std::fs::read(&out).unwrap(),
+            whole,
+            "never a mix of two runs"
+        );
+        assert!(!partial_path(&out).exists() && !progress_path(&out).exists());
+        assert!(!lock_path(&out).exists());
+    };
+    second_while_first_runs(&args, &lock_path(&out), "s.safetensors.lock", 5, || {
+        check();
+        std::fs::remove_file(&out).unwrap();
+    });
+    race(&args, "s.safetensors.lock", 2, check);
     assert_eq!(snapshot(&imgs), inputs);
 }

@@ -133,3 +133,74 @@ pub fn jpeg_claiming(w: u16, h: u16) -> Vec<u8> {
     bytes[sof + 7..sof + 9].copy_from_slice(&w.to_be_bytes());
     bytes
 }
+
+/// A reefscout process started with `args`, its output captured.
+fn spawn(args: &[String]) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_reefscout"))
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the reefscout binary")
+}
+
+/// Two real writers: starts `args`, waits until its lock file `lock` appears, then runs
+/// `args` again while the first holds it. The second must be refused, naming the lock
+/// (`lock_name`) and the first's pid, and the first succeed; `check` then sees the output.
+/// The second's own start-up (loading inputs) can outlast a short first run, and then it
+/// runs after it, which is no refusal to see: that attempt is checked the same way and
+/// repeated, up to `attempts` times.
+pub fn second_while_first_runs(
+    args: &[String],
+    lock: &Path,
+    lock_name: &str,
+    attempts: usize,
+    mut check: impl FnMut(),
+) {
+    for _ in 0..attempts {
+        let first = spawn(args);
+        let pid = first.id();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while !lock.exists() {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no lock {lock:?} within 60 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        let second = spawn(args).wait_with_output().unwrap();
+        assert_ok(&first.wait_with_output().unwrap());
+        check();
+        if !second.status.success() {
+            assert_refused(&second, &[lock_name, &format!("locked by pid {pid}")]);
+            return;
+        }
+    }
+    panic!("in {attempts} attempts the second run never started while the first held {lock:?}");
+}
+
+/// Two real writers started at the same moment, `rounds` times. Each round either one is
+/// refused naming `lock_name` and the other's pid, or (where one ran before the other
+/// began) both succeed in turn; `check` then sees the output. Returns the rounds in which
+/// one was refused.
+pub fn race(args: &[String], lock_name: &str, rounds: usize, mut check: impl FnMut()) -> usize {
+    let mut refused = 0;
+    for _ in 0..rounds {
+        let (a, b) = (spawn(args), spawn(args));
+        let pids = [a.id(), b.id()];
+        let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
+        match outs.iter().position(|o| !o.status.success()) {
+            None => {}
+            Some(loser) => {
+                refused += 1;
+                assert_ok(&outs[1 - loser]);
+                let by = format!("locked by pid {}", pids[1 - loser]);
+                assert_refused(&outs[loser], &[lock_name, &by]);
+            }
+        }
+        check();
+    }
+    refused
+}

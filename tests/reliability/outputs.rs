@@ -7,7 +7,9 @@
 //! The site is a hand-made 6×6-cell directory with a store of seeded vectors (3×3 patches,
 //! d = 8), so a `simulate` takes a fraction of a second and needs no ONNX Runtime.
 
-use super::{assert_ok, assert_refused, plant_stale_lock, s, snapshot};
+use super::{
+    assert_ok, assert_refused, plant_stale_lock, race, s, second_while_first_runs, snapshot,
+};
 use crate::common::{normal, reefscout, rng, tempdir};
 use crate::evaluate::write_exp;
 use rand::Rng;
@@ -852,6 +854,51 @@ fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
         !notices.contains(empty) && !notices.contains(above),
         "{notices}"
     );
+
+    // The vehicle's `online` and an experiment file's `k` warn the same way.
+    let clicks = tmp.path().join("clicks.json");
+    std::fs::write(&clicks, r#"{"image": "img_2_2.jpg", "patches": [4]}"#).unwrap();
+    let online = |k: &str| {
+        reefscout(&[
+            "online",
+            "--site",
+            s(&site),
+            "--species",
+            "gorgonia",
+            "--exemplars",
+            s(&clicks),
+            "--k",
+            k,
+            "--capacity",
+            "16",
+            "--backend",
+            "cpu",
+        ])
+    };
+    let notices = assert_ok(&online("16"));
+    assert!(notices.contains(above), "{notices}");
+    let notices = assert_ok(&online("4"));
+    assert!(!notices.contains("is above the"), "{notices}");
+    for (k, warns) in [(16, true), (4, false)] {
+        let text = format!(
+            "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target+ec:fixed\"]\n\
+             [[site]]\nname = \"s\"\ndir = \"site\"\n[sweep]\nk = [{k}]\ncapacity = [16]\n"
+        );
+        let exp = tmp.path().join(format!("k{k}.toml"));
+        std::fs::write(&exp, text).unwrap();
+        let o = reefscout(&[
+            "evaluate",
+            s(&exp),
+            "--out",
+            s(&tmp.path().join(format!("ev{k}"))),
+        ]);
+        let notices = assert_ok(&o);
+        let line = format!(
+            "warning: {}: k {k} is above the 9 patches per image",
+            s(&exp)
+        );
+        assert_eq!(notices.contains(&line), warns, "{notices}");
+    }
     assert_eq!(snapshot(&site), inputs);
 }
 
@@ -895,4 +942,229 @@ fn a_clicks_experiment_or_tensor_file_that_is_not_a_regular_file_is_refused_unre
         assert!(!out.exists());
         assert_eq!(snapshot(&site), inputs);
     }
+}
+
+#[test]
+fn trial_counts_sites_and_cache_caps_that_cannot_fit_in_memory_are_refused_before_any_work() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let out = tmp.path().join("out");
+    let huge = "1000000000000";
+    let exp_text = |trials: &str, site_table: &str| {
+        format!(
+            "name = \"e\"\ntrials = {trials}\nbackend = \"cpu\"\n[[site]]\n{site_table}\n\
+             [sweep]\nk = [4]\ncapacity = [8]\n"
+        )
+    };
+    let many_trials = write_exp(tmp.path(), &exp_text(huge, "name = \"s\"\ndir = \"site\""));
+    let big_grid = tmp.path().join("big_grid.toml");
+    std::fs::write(
+        &big_grid,
+        exp_text("2", "name = \"b\"\nsynthetic = \"sparse\"\ngrid = 100000"),
+    )
+    .unwrap();
+    let inputs = snapshot(tmp.path());
+    // A 6×6 site's trial holds about 1.5 KB, so 10¹² trials is petabytes on any machine.
+    let cases: Vec<(Vec<&str>, Vec<String>)> = vec![
+        (
+            vec!["--trials", huge],
+            vec![
+                format!("--trials {huge} on site small"),
+                "the trials' state".into(),
+                "on a 6×6 grid".into(),
+            ],
+        ),
+        (
+            vec!["--cache-mib", huge],
+            vec![format!("--cache-mib {huge}"), "pair-score cache".into()],
+        ),
+    ];
+    for (extra, fragments) in &cases {
+        let f: Vec<&str> = fragments.iter().map(String::as_str).collect();
+        let mut args = vec!["simulate", "--site", s(&site), "--species", "gorgonia"];
+        args.extend_from_slice(&["--out", s(&out), "--backend", "cpu"]);
+        args.extend_from_slice(extra);
+        let o = reefscout(&args);
+        assert_refused(&o, &[&f[..], &["of memory"]].concat());
+    }
+    let demo = reefscout(&["demo", "--no-imagery", "--trials", huge, "--out", s(&out)]);
+    assert_refused(
+        &demo,
+        &[
+            &format!("--trials {huge} --grid 30"),
+            "trials' state",
+            "of memory",
+        ],
+    );
+    let e = reefscout(&["evaluate", s(&many_trials), "--out", s(&out)]);
+    assert_refused(
+        &e,
+        &[
+            s(&many_trials),
+            &format!("trials = {huge} on site s"),
+            "of memory",
+        ],
+    );
+    let e = reefscout(&["evaluate", s(&big_grid), "--out", s(&out), "--plan"]);
+    assert_refused(
+        &e,
+        &[
+            s(&big_grid),
+            "site b grid = 100000, patch_side = 37, dim = 384",
+            "embedding store",
+        ],
+    );
+    let e = reefscout(&[
+        "evaluate",
+        s(&big_grid),
+        "--out",
+        s(&out),
+        "--cache-mib",
+        huge,
+    ]);
+    assert_refused(&e, &["of memory"]);
+    assert!(!out.exists(), "a refused run wrote {out:?}");
+    assert_eq!(snapshot(tmp.path()), inputs, "an input changed");
+}
+
+#[test]
+fn site_files_that_are_not_regular_files_are_refused_unread_and_a_bad_thumbnail_warns() {
+    let tmp = tempdir();
+    let out = tmp.path().join("out");
+    let fresh = |name: &str| {
+        let site = tmp.path().join(name);
+        small_site(&site);
+        let manifest = std::fs::read_to_string(site.join("site.toml")).unwrap();
+        let manifest = manifest.replace(
+            "dir = \"images\"",
+            "dir = \"images\"\nthumbnail = \"thumb.png\"",
+        );
+        std::fs::write(site.join("site.toml"), manifest).unwrap();
+        image::RgbImage::new(12, 12)
+            .save(site.join("thumb.png"))
+            .unwrap();
+        site
+    };
+    let fifo = |path: &Path| {
+        std::fs::remove_file(path).unwrap();
+        assert!(std::process::Command::new("mkfifo")
+            .arg(path)
+            .status()
+            .unwrap()
+            .success());
+    };
+    // Each as a FIFO, which a reader would block on forever.
+    for (file, what) in [
+        ("site.toml", "file is not a regular file (it is a FIFO)"),
+        ("cameras.csv", "file is not a regular file (it is a FIFO)"),
+        (
+            "labels.png",
+            "label raster is not a regular file (it is a FIFO)",
+        ),
+        (
+            "embeddings.safetensors",
+            "store is not a regular file (it is a FIFO)",
+        ),
+        ("thumb.png", "field images.thumbnail"),
+    ] {
+        let site = fresh(&format!("site-{file}"));
+        fifo(&site.join(file));
+        let inputs = snapshot(&site);
+        let o = simulate(&site, &out, &[]);
+        assert_refused(&o, &[s(&site.join(file)), what]);
+        assert!(!out.exists(), "{file}: wrote {out:?}");
+        assert_eq!(snapshot(&site), inputs, "{file}: an input changed");
+    }
+    // A thumbnail that does not decode only costs the figures it: the run goes on, as
+    // `site check` says.
+    let site = fresh("site-thumb-garbage");
+    let thumb = site.join("thumb.png");
+    std::fs::write(&thumb, b"\x89PNG\r\n\x1a\nnot really").unwrap();
+    let inputs = snapshot(&site);
+    let run_out = tmp.path().join("out-garbage");
+    let notices = assert_ok(&simulate(&site, &run_out, &[]));
+    let line = format!("warning: {}: cannot decode the thumbnail", s(&thumb));
+    assert!(notices.contains(&line), "{notices}");
+    assert!(notices.contains("the figures go without it"), "{notices}");
+    assert!(run_out.join("curves.csv").is_file());
+    assert_eq!(snapshot(&site), inputs);
+    // The control: a good thumbnail gives no warning.
+    let site = fresh("site-good");
+    let notices = assert_ok(&simulate(&site, &tmp.path().join("out-good"), &[]));
+    assert!(!notices.contains("thumbnail"), "{notices}");
+}
+
+#[test]
+fn two_real_writers_of_one_folder_leave_one_whole_output_and_the_second_is_told_the_lock() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let inputs = snapshot(&site);
+    let out = tmp.path().join("out");
+    // Enough trials that a run holds its lock for a while after taking it.
+    let args: Vec<String> = [
+        "simulate",
+        "--site",
+        s(&site),
+        "--species",
+        "gorgonia",
+        "--out",
+        s(&out),
+        "--trials",
+        "1500",
+        "--k",
+        "4",
+        "--capacity",
+        "8",
+        "--backend",
+        "cpu",
+    ]
+    .map(String::from)
+    .to_vec();
+    let lone = tmp.path().join("lone");
+    let mut lone_args = args.clone();
+    lone_args[6] = s(&lone).to_string();
+    assert_ok(&reefscout(
+        &lone_args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    let whole = comparable(&lone);
+
+    second_while_first_runs(&args, &lock_path(&out), "out.lock", 5, || {
+        assert_eq!(comparable(&out), whole, "the first run's output is whole");
+        std::fs::remove_dir_all(&out).unwrap();
+    });
+    let refused = race(&args, "out.lock", 3, || {
+        assert_eq!(comparable(&out), whole, "never a mix of two runs");
+        assert!(!lock_path(&out).exists());
+    });
+    eprintln!("simultaneous starts: one refused in {refused} of 3 rounds");
+
+    // evaluate's folder: a whole run holds `.lock` until its report is written.
+    let exp_text = "name = \"e\"\ntrials = 600\nbackend = \"cpu\"\npolicies = [\"target\"]\n\
+                    [[site]]\nname = \"s\"\ndir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n";
+    let exp = write_exp(tmp.path(), exp_text);
+    let ev = tmp.path().join("ev");
+    let ev_args: Vec<String> = ["evaluate", s(&exp), "--out", s(&ev)]
+        .map(String::from)
+        .to_vec();
+    let lone_exp = tmp.path().join("lone-exp");
+    std::fs::create_dir(&lone_exp).unwrap();
+    let lone_exp = write_exp(&lone_exp, &exp_text.replace("\"site\"", "\"../site\""));
+    let lone_ev = tmp.path().join("lone-ev");
+    assert_ok(&reefscout(&[
+        "evaluate",
+        s(&lone_exp),
+        "--out",
+        s(&lone_ev),
+    ]));
+    let results = std::fs::read(lone_ev.join("results.csv")).unwrap();
+    second_while_first_runs(&ev_args, &ev.join(".lock"), ".lock", 5, || {
+        assert_eq!(std::fs::read(ev.join("results.csv")).unwrap(), results);
+        std::fs::remove_dir_all(&ev).unwrap();
+    });
+    race(&ev_args, ".lock", 2, || {
+        assert_eq!(std::fs::read(ev.join("results.csv")).unwrap(), results);
+    });
+    assert_eq!(snapshot(&site), inputs);
 }

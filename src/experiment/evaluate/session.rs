@@ -5,9 +5,12 @@
 
 use super::shard::Shard;
 use super::slurm::{self, SlurmOptions, SlurmScripts};
-use super::spec::ExperimentSpec;
+use super::spec::{ExperimentSpec, SiteSource};
 use super::{state, unit_steps, units};
 use crate::score::backend::BackendChoice;
+use crate::site::manifest::SiteDir;
+use crate::site::Grid;
+use crate::store::file::StoreFile;
 use crate::util::lock::OutputLock;
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -23,7 +26,7 @@ pub struct Experiment {
 
 impl Experiment {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = crate::site::manifest::read_text(path, "experiment file")?;
+        let text = crate::util::inputs::read_text(path, "experiment file")?;
         let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
         let spec = ExperimentSpec::parse(&text, &abs)?;
         Ok(Self {
@@ -31,6 +34,61 @@ impl Experiment {
             text,
             path: abs,
         })
+    }
+
+    /// Checks made before any work, once the file is read: refuses a site whose synthetic
+    /// store or trials' state would not fit in memory, naming the file and its keys, and
+    /// returns warnings (a `k` above a site's patches per image).
+    pub fn preflight(&self) -> Result<Vec<String>> {
+        use crate::sim::budget::{check_trials_fit, synthetic_store_bytes};
+        let (spec, file) = (&self.spec, self.path.display());
+        let max_k = spec.sweep.k.iter().copied().max().unwrap_or(0);
+        // Initial image 0 runs `policies`; 1.. run `initial_image_policies`.
+        let inits: Vec<usize> = (0..spec.initial_images.min(2)).collect();
+        let mut warnings = Vec::new();
+        for site in &spec.sites {
+            let (grid, patches) = match &site.source {
+                SiteSource::Synthetic {
+                    dim,
+                    grid,
+                    patch_side,
+                    ..
+                } => {
+                    crate::util::memory::check_estimate(
+                        &format!(
+                            "{file}: site {} grid = {grid}, patch_side = {patch_side}, dim = {dim}",
+                            site.name
+                        ),
+                        "its f32 embedding store",
+                        synthetic_store_bytes(*grid, *patch_side, *dim),
+                    )?;
+                    let g = Grid {
+                        rows: *grid,
+                        cols: *grid,
+                        cell_m: 1.0,
+                    };
+                    (g, patch_side * patch_side)
+                }
+                SiteSource::Dir { dir } => {
+                    let d = SiteDir::load(dir)?;
+                    let patches = StoreFile::open(&d.store_path)?.meta().patches();
+                    (d.grid, patches)
+                }
+            };
+            for &init in &inits {
+                check_trials_fit(
+                    &format!("{file}: trials = {} on site {}", spec.trials, site.name),
+                    &grid,
+                    &spec.policy_specs_for(init)?,
+                    spec.trials,
+                )?;
+            }
+            let key = format!("{file}: k");
+            warnings.extend(crate::survey::context::k_above_patches_notice(
+                &key, max_k, patches,
+            ));
+        }
+        Ok(warnings)
     }
 
     /// The backend: `flag` where given, else the file's `backend`.

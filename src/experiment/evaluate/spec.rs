@@ -200,7 +200,7 @@ impl Ctx<'_> {
 impl ExperimentSpec {
     /// Reads and validates an experiment file.
     pub fn load(path: &Path) -> Result<ExperimentSpec> {
-        let text = crate::site::manifest::read_text(path, "experiment file")?;
+        let text = crate::util::inputs::read_text(path, "experiment file")?;
         let abs = std::path::absolute(path).map_err(|e| Error::io("resolve", path, e))?;
         Self::parse(&text, &abs)
     }
@@ -531,7 +531,7 @@ impl ExperimentSpec {
                 capacity,
             },
             path: path.to_path_buf(),
-            cache_bytes: crate::sim::DEFAULT_CACHE_MIB << 20,
+            cache_bytes: crate::sim::budget::default_cache_mib() << 20,
         })
     }
 

@@ -92,6 +92,17 @@ impl PlannerKind for GpUcb {
     fn build(&self, grid: &Grid, stuck: StuckRule) -> Box<dyn Planner> {
         Box::new(GpUcbPlanner::new(*grid, self.clone(), stuck))
     }
+    /// At most one training point per cell: the packed Cholesky factor of n = cells points,
+    /// the per-cell slots and variances, the per-point sums, and an update's block of new
+    /// rows.
+    fn state_bytes(&self, grid: &Grid) -> u128 {
+        let n = grid.cells() as u128;
+        let factor = n * (n + 1) / 2 * 8;
+        let per_cell = std::mem::size_of::<Option<usize>>() as u128 + 8;
+        let per_point = std::mem::size_of::<Cell>() as u128 + 8 + 4;
+        let update = 2 * BLOCKS as u128 * n * 8;
+        factor + n * (per_cell + per_point) + update + (grid.rows + grid.cols) as u128 * 8
+    }
 }
 
 /// One trial's GP-UCB planner: the training cells, the Cholesky factor and the variances.

@@ -18,6 +18,9 @@ impl PlannerKind for Greedy {
     fn build(&self, _grid: &Grid, stuck: StuckRule) -> Box<dyn Planner> {
         Box::new(GreedyPlanner { stuck })
     }
+    fn state_bytes(&self, _grid: &Grid) -> u128 {
+        0
+    }
 }
 
 /// One trial's greedy planner: it keeps no state beyond the stuck rule.

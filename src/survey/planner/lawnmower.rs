@@ -42,6 +42,10 @@ impl PlannerKind for LawnmowerKind {
     fn uses_signal(&self) -> bool {
         false
     }
+    /// Its visiting order, one index per cell.
+    fn state_bytes(&self, grid: &Grid) -> u128 {
+        grid.cells() as u128 * std::mem::size_of::<usize>() as u128
+    }
 }
 
 /// One lawnmower trajectory: the `step`-th observation is taken at `order[step]`.

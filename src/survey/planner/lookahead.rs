@@ -115,6 +115,13 @@ impl PlannerKind for Lookahead {
     fn build(&self, grid: &Grid, _stuck: StuckRule) -> Box<dyn Planner> {
         Box::new(LookaheadPlanner::new(*grid, self.clone()))
     }
+    /// The belief's four per-cell maps, the kernel, and a step's summed-area table.
+    fn state_bytes(&self, grid: &Grid) -> u128 {
+        let cells = grid.cells() as u128;
+        let side = 2 * self.radius as u128 + 1;
+        let table = (grid.rows as u128 + 1) * (grid.cols as u128 + 1);
+        cells * (8 + 4 + 8 + 8) + side * side * 8 + table * 4
+    }
 }
 
 /// One trial's lookahead planner: its belief map and its frontier goal.

@@ -62,6 +62,9 @@ pub trait PlannerKind: Send + Sync + std::fmt::Debug {
     fn uses_signal(&self) -> bool {
         true
     }
+    /// An upper bound on the bytes one trial's planner holds on `grid` at its largest, for
+    /// the memory estimate a run makes before it starts (computed wide: no overflow).
+    fn state_bytes(&self, grid: &Grid) -> u128;
 }
 
 /// The planner kind named `name` in `--policies`, with its default settings.
