@@ -169,11 +169,11 @@ impl DemoArgs {
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let cfg = args.to_config()?;
+    let folder = demo::begin(&cfg, &mut |n| eprintln!("{n}"))?;
     let patches = args.patch_side * args.patch_side;
     if let Some(w) = crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches) {
         eprintln!("{w}");
     }
-    let folder = demo::begin(&cfg, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");

@@ -75,13 +75,13 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         anyhow::bail!("give EXP.toml and --out DIR");
     };
     let mut exp = Experiment::read(path)?;
-    for w in exp.preflight()? {
-        eprintln!("{w}");
-    }
+    let warnings = exp.preflight()?;
+    let warn = || warnings.iter().for_each(|w| eprintln!("{w}"));
     if let Some(mib) = args.cache_mib {
         exp.spec.cache_bytes = crate::sim::budget::cache_bytes("--cache-mib", mib)?;
     }
     if args.plan {
+        warn();
         return print_plan(&ev::plan(&exp.spec, out)?, args.json);
     }
     let mut notice = |n: String| eprintln!("{n}");
@@ -95,10 +95,9 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
             max_parallel: args.max_parallel,
             backend: args.backend.map(session::backend_flag),
         };
-        for line in exp
-            .write_slurm(&binary, out, &opts, &mut notice)?
-            .commands()
-        {
+        let scripts = exp.write_slurm(&binary, out, &opts, &mut notice)?;
+        warn();
+        for line in scripts.commands() {
             println!("{line}");
         }
         return Ok(());
@@ -108,6 +107,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     // Refuse a folder of another experiment, or over an input, or locked, before the engine
     // says anything. A whole run keeps the lock through its report.
     let _locks = exp.open_out(out, shard, &mut notice)?;
+    warn();
     let (engine, engine_notice) = make_engine(choice)?;
     if let Some(n) = engine_notice {
         eprintln!("{n}");
@@ -124,6 +124,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         engine.as_ref(),
         &|p| match p {
             Progress::Loading(site) => bar.set_message(format!("loading site {site}")),
+            Progress::Warning(w) => bar.suspend(|| eprintln!("{w}")),
             Progress::Unit(id) => bar.set_message(format!("unit {}/{total} {id}", done.get() + 1)),
             Progress::Steps(n) => bar.inc(n),
             Progress::UnitDone => done.set(done.get() + 1),

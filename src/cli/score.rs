@@ -55,6 +55,9 @@ pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
         sigma: args.sigma.clone(),
         split: args.split,
     })?;
+    for w in &inputs.warnings {
+        eprintln!("{w}");
+    }
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(n) = notice {
         eprintln!("{n}");

@@ -93,16 +93,18 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let cfg = args.to_config()?;
     let prepared = simulate::prepare(&cfg)?;
+    let folder = simulate::begin_outputs(&cfg, &prepared, &mut |n| eprintln!("{n}"))?;
+    // After the refusals, so that a refused run says one line.
     let patches = prepared.loaded.site.store.patches();
     let warnings = [
         crate::survey::policy::empty_policies_notice("--policies", &args.policies),
         crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches),
         (prepared.loaded.thumbnail_warning.as_ref()).map(|w| format!("warning: {w}")),
+        prepared.loaded.zero_vectors_warning(),
     ];
     for w in warnings.into_iter().flatten() {
         eprintln!("{w}");
     }
-    let folder = simulate::begin_outputs(&cfg, &prepared, &mut |n| eprintln!("{n}"))?;
     let (engine, notice) = make_engine(args.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");

@@ -1,50 +1,12 @@
-//! Checks that keep `embed` from continuing on inputs or outputs it cannot trust: a
-//! fingerprint of each image file, so a resume notices a file that changed since its partial
-//! store began, and the check of the model's output (NaN and Inf refused, naming the image
-//! and the patch row; zero vectors counted for a warning).
+//! Checks that keep `embed` from continuing on inputs it cannot trust: a fingerprint of
+//! each image file, so a resume notices a file that changed since its partial store began,
+//! and the check of the model's output (NaN and Inf refused, naming the image and the
+//! patch row; zero vectors counted for a warning).
 
 use crate::{Error, Result};
 use sha2::{Digest, Sha256};
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
-
-/// Refuses an output path that is, through any spelling or symlink, one of `inputs` (the
-/// model, the image list, an image), or that exists and is not a regular file (a device, a
-/// FIFO, a directory): writing there would destroy an input or never finish. `flag` names
-/// the output's flag in the message.
-pub fn check_output<'a>(
-    flag: &str,
-    out: &Path,
-    inputs: impl IntoIterator<Item = &'a Path>,
-) -> Result<()> {
-    let Ok(meta) = std::fs::metadata(out) else {
-        return Ok(()); // nothing there yet: it cannot be an input
-    };
-    if !meta.is_file() {
-        return Err(Error::config(
-            flag,
-            out.display(),
-            format!(
-                "is {}, not a regular file; name a store file",
-                crate::util::paths::file_kind(&meta)
-            ),
-        ));
-    }
-    let real = std::fs::canonicalize(out).map_err(|e| Error::io("resolve", out, e))?;
-    for input in inputs {
-        if std::fs::canonicalize(input).is_ok_and(|p| p == real) {
-            return Err(Error::config(
-                flag,
-                out.display(),
-                format!(
-                    "is the input {}; writing it would destroy it",
-                    input.display()
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
 
 /// Bytes hashed at each end of a file by [`fingerprint`].
 pub const SAMPLE_BYTES: u64 = 64 << 10;

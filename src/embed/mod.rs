@@ -216,7 +216,7 @@ pub fn run(cfg: &EmbedConfig, notice: &mut dyn FnMut(&str)) -> Result<EmbedSumma
         .into_iter()
         .chain(entries.iter().map(|e| e.path.as_path()))
         .collect();
-    integrity::check_output("--out", &cfg.out, input_paths.iter().copied())?;
+    crate::util::paths::check_file_output("--out", &cfg.out, &input_paths)?;
     let inputs: Vec<String> = entries
         .par_iter()
         .map(|e| {

@@ -20,6 +20,7 @@
 //!    (0.229, 0.224, 0.225): `(v − mean) / std`;
 //! 7. lay out as planar CHW f32, which is one image of the NCHW batch.
 
+use crate::util::memory::human_bytes;
 use crate::{Error, Result};
 use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader};
 use std::fs::File;
@@ -66,7 +67,9 @@ fn check_claimed_size(path: &Path, w: u32, h: u32, bytes: u64) -> Result<()> {
         return Err(Error::format(
             path,
             format!(
-                "header claims {w}×{h} px ({bytes} bytes decoded); the limit is {MAX_IMAGE_SIDE} px a side and {MAX_DECODED_BYTES} bytes"
+                "header claims {w}×{h} px ({} decoded); the limit is {MAX_IMAGE_SIDE} px a side and {}",
+                human_bytes(bytes as u128),
+                human_bytes(MAX_DECODED_BYTES as u128)
             ),
         ));
     }
@@ -200,7 +203,10 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     if bytes.len() as u64 > MAX_FILE_BYTES {
         return Err(Error::format(
             path,
-            format!("image grew past the {MAX_FILE_BYTES} byte limit while being read"),
+            format!(
+                "image grew past the {} limit while being read",
+                human_bytes(MAX_FILE_BYTES as u128)
+            ),
         ));
     }
     Ok(bytes)

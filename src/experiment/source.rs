@@ -18,6 +18,22 @@ pub struct LoadedSite {
     pub thumbnail_warning: Option<String>,
 }
 
+impl LoadedSite {
+    /// The warning for zero vectors in the store, naming the first one's image and patch.
+    pub fn zero_vectors_warning(&self) -> Option<String> {
+        let (count, first) = self.site.store.zero_vectors();
+        let (image, patch) = first?;
+        let name = self
+            .dir
+            .cameras
+            .get(image)
+            .map_or("?", |c| c.image.as_str());
+        let first = format!("image {name}, patch {patch}");
+        let what = self.dir.store_path.display().to_string();
+        crate::store::zero_vectors_warning(&what, count, &first)
+    }
+}
+
 /// Loads a site directory and its embedding store, in camera order.
 pub fn load_site(dir: &Path) -> Result<LoadedSite> {
     let site_dir = SiteDir::load(dir)?;

@@ -26,6 +26,8 @@ pub struct ScoreInputs {
     pub store: PatchStore,
     pub classes: Vec<ExemplarSet>,
     pub params: ScoreParams,
+    /// Zero vectors among the patches or the exemplars, one line each.
+    pub warnings: Vec<String>,
 }
 
 /// Reads and checks every input of `args` (no scoring).
@@ -39,6 +41,10 @@ pub fn load_inputs(args: &ScoreRequest) -> Result<ScoreInputs> {
     crate::store::grid_side(&where_p, patches)?;
     let (_, data) = pf.f32("patches")?;
     let store = PatchStore::new(&where_p, data, images, patches, dim)?;
+    let mut warnings = Vec::new();
+    let (zeros, first) = store.zero_vectors();
+    let first = first.map_or(String::new(), |(i, p)| format!("image {i}, patch {p}"));
+    warnings.extend(crate::store::zero_vectors_warning(&where_p, zeros, &first));
 
     if args.classes.is_empty() || args.classes.len() > 255 {
         return Err(Error::config(
@@ -62,6 +68,9 @@ pub fn load_inputs(args: &ScoreRequest) -> Result<ScoreInputs> {
             ));
         }
         let (_, raw) = ef.f32(name)?;
+        let (zeros, first) = crate::store::zero_rows(&raw, dim);
+        let first = first.map_or(String::new(), |r| format!("row {r}"));
+        warnings.extend(crate::store::zero_vectors_warning(&what, zeros, &first));
         classes.push(ExemplarSet::new(&what, raw, dim)?);
     }
     let params = ScoreParams {
@@ -74,6 +83,7 @@ pub fn load_inputs(args: &ScoreRequest) -> Result<ScoreInputs> {
         store,
         classes,
         params,
+        warnings,
     })
 }
 

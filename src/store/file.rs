@@ -21,6 +21,7 @@
 
 use crate::embed::inference::{Inference, Precision, Runtime};
 use crate::store::PatchStore;
+use crate::util::memory::human_bytes;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use safetensors::{Dtype, SafeTensors};
@@ -552,9 +553,9 @@ impl PartialStore {
         }
         if map.len() != data_offset + meta.data_bytes() {
             return start_over(&format!(
-                "it is {} bytes, but its header needs {}",
-                map.len(),
-                data_offset + meta.data_bytes()
+                "it is {}, but its header needs {}",
+                human_bytes(map.len() as u128),
+                human_bytes((data_offset + meta.data_bytes()) as u128)
             ));
         }
         let row = meta.image_bytes();

@@ -177,6 +177,33 @@ impl PatchStore {
     pub fn all_inv_norms(&self) -> &[f32] {
         &self.inv_norms
     }
+    /// Patches whose vector is all zero (the values are finite, so exactly those with
+    /// `1/‖x‖ = 0`): how many, and the first as (image, patch).
+    pub fn zero_vectors(&self) -> (usize, Option<(usize, usize)>) {
+        let (count, first) = zero_rows(&self.inv_norms, 1);
+        (count, first.map(|i| (i / self.patches, i % self.patches)))
+    }
+}
+
+/// Rows of `dim` values that are all zero: how many, and the first one's index.
+pub fn zero_rows(data: &[f32], dim: usize) -> (usize, Option<usize>) {
+    let mut found = (0, None);
+    for (i, row) in data.chunks_exact(dim.max(1)).enumerate() {
+        if row.iter().all(|&v| v == 0.0) {
+            found.0 += 1;
+            found.1 = found.1.or(Some(i));
+        }
+    }
+    found
+}
+
+/// The one-line warning for `count` zero vectors in `what`, the first at `first`: a zero
+/// vector has cosine 0 with everything, so it matches nothing. `None` for none.
+pub fn zero_vectors_warning(what: &str, count: usize, first: &str) -> Option<String> {
+    (count > 0).then(|| {
+        let s = if count == 1 { " is" } else { "s are" };
+        format!("warning: {what}: {count} vector{s} all zero (first: {first}); they match nothing")
+    })
 }
 
 /// `1/‖x‖` computed in f64, or 0 where the norm is 0 (a zero vector has cosine 0).

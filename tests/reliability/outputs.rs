@@ -202,11 +202,20 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
             traj(&tmp.path().join("none/t.csv")),
             vec!["does not exist"],
         ),
+        (
+            out.clone(),
+            traj(Path::new("/proc/reefscout-t.csv")),
+            vec!["--trajectories", "its folder cannot be written"],
+        ),
     ];
+    // 40000 trials would take this site well over 5 s, so a refusal inside 5 s came before
+    // the trials.
     for (o, extra, fragments) in &cases {
-        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        let mut args = vec!["simulate", "--site", s(&site), "--species", "gorgonia"];
+        args.extend(["--out", s(o), "--trials", "40000", "--backend", "cpu"]);
+        args.extend(extra.iter().map(String::as_str));
         let t0 = std::time::Instant::now();
-        assert_refused(&simulate(&site, o, &extra), fragments);
+        assert_refused(&reefscout(&args), fragments);
         assert!(t0.elapsed().as_secs() < 5, "{o:?}: refused only after work");
         assert!(!out.exists(), "{o:?}: wrote {out:?}");
         assert_eq!(snapshot(&site), inputs, "{o:?}: an input changed");
@@ -223,6 +232,10 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
         ),
         (fifo.clone(), "is a FIFO; name a file"),
         (site.clone(), "is a directory; name a file"),
+        (
+            PathBuf::from("/proc/reefscout.safetensors"),
+            "its folder cannot be written",
+        ),
     ] {
         let r = reefscout(&[
             "score",
@@ -1167,4 +1180,161 @@ fn two_real_writers_of_one_folder_leave_one_whole_output_and_the_second_is_told_
         assert_eq!(std::fs::read(ev.join("results.csv")).unwrap(), results);
     });
     assert_eq!(snapshot(&site), inputs);
+}
+
+/// Overwrites floats of the small site's store in place: `values` from dim 0 of
+/// (image, patch) on (3×3 patches, d = 8).
+fn poke_store(site: &Path, image: usize, patch: usize, values: &[f32]) {
+    let path = site.join("embeddings.safetensors");
+    let offset = reefscout::store::file::StoreFile::open(&path)
+        .unwrap()
+        .data_offset();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = offset + (image * 9 + patch) * 8 * 4;
+    bytes[at..at + values.len() * 4].copy_from_slice(bytemuck::cast_slice(values));
+    std::fs::write(&path, bytes).unwrap();
+}
+
+fn write_rows(path: &Path, tensors: &[(&str, Vec<f32>)]) {
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, v)| bytemuck::cast_slice(v).to_vec())
+        .collect();
+    let views = tensors.iter().zip(&bytes).map(|((name, v), b)| {
+        let shape = vec![v.len() / 8, 8];
+        let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape, b);
+        (name.to_string(), view.unwrap())
+    });
+    std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+}
+
+#[test]
+fn non_finite_values_in_a_store_or_exemplar_file_are_refused_and_zero_vectors_warn() {
+    let tmp = tempdir();
+    let out = tmp.path().join("out");
+    let score = |patches: &Path, exemplars: &Path| {
+        reefscout(&[
+            "score",
+            "--patches",
+            s(patches),
+            "--exemplars",
+            s(exemplars),
+            "--backend",
+            "cpu",
+            "--out",
+            s(&out),
+        ])
+    };
+    let unit = |i: usize| {
+        (0..8)
+            .map(|d| f32::from(u8::from(d == i)))
+            .collect::<Vec<_>>()
+    };
+    let good_exemplars = tmp.path().join("good.safetensors");
+    write_rows(
+        &good_exemplars,
+        &[("target", unit(0)), ("context", unit(1))],
+    );
+
+    let clean = tmp.path().join("clean-site");
+    small_site(&clean);
+    let clean_store = clean.join("embeddings.safetensors");
+
+    // NaN in the store: image 7 is img_1_1.jpg in camera order.
+    let bad = tmp.path().join("nan-site");
+    small_site(&bad);
+    poke_store(&bad, 7, 2, &[0.5, f32::NAN]);
+    let store = bad.join("embeddings.safetensors");
+    let inputs = snapshot(tmp.path());
+    let o = simulate(&bad, &out, &[]);
+    assert_refused(
+        &o,
+        &[
+            s(&store),
+            "image img_1_1.jpg (row 7)",
+            "patch 2, dim 1",
+            "NaN and Inf are refused",
+        ],
+    );
+    let o = score(&store, &good_exemplars);
+    assert_refused(
+        &o,
+        &[
+            s(&store),
+            "image 7, patch 2, dim 1",
+            "NaN and Inf are refused",
+        ],
+    );
+    // Inf and −Inf among the exemplars.
+    for v in [f32::INFINITY, f32::NEG_INFINITY] {
+        let ex = tmp.path().join("inf.safetensors");
+        let mut ctx = unit(1);
+        ctx.extend([0., 0., 0., v, 0., 0., 0., 0.]);
+        write_rows(&ex, &[("target", unit(0)), ("context", ctx)]);
+        let inputs = snapshot(tmp.path());
+        let o = score(&clean_store, &ex);
+        assert_refused(
+            &o,
+            &[
+                s(&ex),
+                "tensor `context` [2, 8]",
+                "exemplar 1, index 3",
+                "NaN and Inf",
+            ],
+        );
+        assert_eq!(snapshot(tmp.path()), inputs);
+        std::fs::remove_file(&ex).unwrap();
+    }
+    assert!(!out.exists());
+    assert_eq!(snapshot(tmp.path()), inputs);
+
+    // Zero vectors warn and the run goes on: two in the store, one among the exemplars.
+    let zero = tmp.path().join("zero-site");
+    small_site(&zero);
+    poke_store(&zero, 7, 2, &[0.0; 8]);
+    poke_store(&zero, 9, 0, &[0.0; 8]);
+    let store = zero.join("embeddings.safetensors");
+    let inputs = snapshot(&zero);
+    let line = format!(
+        "warning: {}: 2 vectors are all zero (first: image img_1_1.jpg, patch 2); they match nothing",
+        s(&store)
+    );
+    let notices = assert_ok(&simulate(&zero, &out, &[]));
+    assert!(notices.contains(&line), "{notices}");
+    let exp = write_exp(
+        tmp.path(),
+        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
+         name = \"z\"\ndir = \"zero-site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
+    );
+    let notices = assert_ok(&reefscout(&[
+        "evaluate",
+        s(&exp),
+        "--out",
+        s(&tmp.path().join("ev")),
+    ]));
+    assert!(notices.contains(&line), "{notices}");
+    let ex = tmp.path().join("zero-ex.safetensors");
+    let mut ctx = unit(1);
+    ctx.extend([0.0; 8]);
+    write_rows(&ex, &[("target", unit(0)), ("context", ctx)]);
+    std::fs::remove_dir_all(&out).unwrap();
+    let notices = assert_ok(&score(&store, &ex));
+    let patches_line = "2 vectors are all zero (first: image 7, patch 2)";
+    let ex_line = format!(
+        "warning: {}: tensor `context` [2, 8]: 1 vector is all zero (first: row 1)",
+        s(&ex)
+    );
+    assert!(notices.contains(patches_line), "{notices}");
+    assert!(notices.contains(&ex_line), "{notices}");
+    assert_eq!(snapshot(&zero), inputs);
+
+    // The control: a clean site and clean exemplars give no such warning.
+    let notices = assert_ok(&simulate(&clean, &tmp.path().join("out-clean"), &[]));
+    assert!(!notices.contains("all zero"), "{notices}");
+    std::fs::remove_file(&out).unwrap();
+    let notices = assert_ok(&score(
+        &clean.join("embeddings.safetensors"),
+        &good_exemplars,
+    ));
+    assert!(!notices.contains("all zero"), "{notices}");
 }

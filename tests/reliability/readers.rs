@@ -63,7 +63,12 @@ fn image_headers_claiming_a_huge_size_are_refused_before_any_work() {
         std::fs::write(imgs.join(name), &bytes).unwrap();
         let before = snapshot(&imgs);
         let out = tmp.path().join(format!("{name}.safetensors"));
-        assert_refused(&embed(&imgs, &out), &[name, "header claims", "limit"]);
+        // Sizes in compact units: 100000² px is "27.9 GiB decoded", not 11 digits.
+        let line = assert_refused(&embed(&imgs, &out), &[name, "header claims", "limit"]);
+        assert!(
+            line.contains("iB decoded") && !line.contains(" bytes"),
+            "{line}"
+        );
         assert_no_store(&out);
         assert_eq!(snapshot(&imgs), before, "{name}: an input changed");
         // The decoder itself refuses the claim before allocating.
@@ -319,6 +324,10 @@ fn an_embed_output_that_is_an_input_or_not_a_file_is_refused() {
         (
             PathBuf::from("/dev/null"),
             vec!["--out", "character device"],
+        ),
+        (
+            PathBuf::from("/proc/reefscout.safetensors"),
+            vec!["--out", "its folder cannot be written"],
         ),
     ] {
         assert_refused(&embed(&imgs, &out), &fragments);

@@ -68,6 +68,9 @@ pub fn run(
         }
         progress(Progress::Loading(site_spec.name.clone()));
         let src = run_unit::load_source(spec, site_spec)?;
+        for w in &src.warnings {
+            progress(Progress::Warning(w.clone()));
+        }
         for unit in mine {
             progress(Progress::Unit(unit.id()));
             let start = Instant::now();
@@ -105,6 +108,8 @@ pub fn report(out: &Path, notice: &mut dyn FnMut(String)) -> Result<merge::Repor
 #[derive(Debug, Clone)]
 pub enum Progress {
     Loading(String),
+    /// A warning about the site just loaded; the run goes on.
+    Warning(String),
     Unit(String),
     /// Trial steps advanced (one per time step of all the unit's trials).
     Steps(u64),

@@ -26,6 +26,8 @@ pub struct LoadedSource {
     pub dir: Option<DirSite>,
     /// The model and store identity, for `summary.json`.
     pub info: serde_json::Value,
+    /// Warnings about the site's data that do not stop it (zero vectors in the store).
+    pub warnings: Vec<String>,
 }
 
 /// What a clicks file is read against.
@@ -40,6 +42,7 @@ pub struct DirSite {
 /// Loads one `[[site]]`. The site keeps the name its source gives it (a synthetic kind's
 /// name, or `site.toml`'s), so its random streams are those of `demo` and `simulate`.
 pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSource> {
+    let mut warnings = Vec::new();
     let (site_data, dir, info) = match &site.source {
         SiteSource::Synthetic {
             kind,
@@ -63,6 +66,7 @@ pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSourc
         }
         SiteSource::Dir { dir } => {
             let loaded = crate::experiment::source::load_site(dir)?;
+            warnings.extend(loaded.zero_vectors_warning());
             let (s, site_dir, store) = (loaded.site, loaded.dir, loaded.store);
             let meta = store.meta();
             let info = serde_json::json!({
@@ -88,6 +92,7 @@ pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSourc
         hard,
         dir,
         info,
+        warnings,
     })
 }
 

@@ -7,6 +7,7 @@ use super::layout::{ClassRange, ScoreUniform, Task};
 use super::slabs::pad_rows;
 use crate::score::Job;
 use crate::store::PatchStore;
+use crate::util::memory::human_bytes;
 use crate::{Error, Result};
 use std::collections::HashSet;
 use std::ops::Range;
@@ -29,7 +30,8 @@ pub(super) fn batches(
     let count_bytes = (classes * (1 + blocks) * 4) as u64;
     if out_bytes > lim || count_bytes > lim || 2 * out_bytes + count_bytes > max_readback {
         return Err(Error::gpu(format!(
-            "one image's {patches} results or counts exceed the {lim} bytes per binding"
+            "one image's {patches} results or counts exceed the {} per binding",
+            human_bytes(lim as u128)
         )));
     }
     let mut out = Vec::new();
@@ -40,7 +42,9 @@ pub(super) fn batches(
         let bytes = (rows * dim4 * 16) as u64;
         if bytes > lim {
             return Err(Error::gpu(format!(
-                "job {j}: {rows} exemplars need {bytes} bytes, over the {lim} bytes per binding"
+                "job {j}: {rows} exemplars need {}, over the {} per binding",
+                human_bytes(bytes as u128),
+                human_bytes(lim as u128)
             )));
         }
         let fits = ex + bytes <= lim

@@ -4,6 +4,7 @@
 //! per-step calls re-upload nothing.
 
 use crate::store::PatchStore;
+use crate::util::memory::human_bytes;
 use crate::{Error, Result};
 use std::collections::HashSet;
 use wgpu::util::DeviceExt;
@@ -40,7 +41,9 @@ pub(super) fn slab_rows(chunk_limit: u64, dim4: usize) -> Result<usize> {
     let rows = chunk_limit / row_bytes;
     if rows == 0 {
         return Err(Error::gpu(format!(
-            "one patch row of {row_bytes} bytes exceeds the {chunk_limit} bytes per binding"
+            "one patch row of {} exceeds the {} per binding",
+            human_bytes(row_bytes as u128),
+            human_bytes(chunk_limit as u128)
         )));
     }
     Ok(rows.min(u32::MAX as u64 / dim4 as u64) as usize)
