@@ -8,19 +8,19 @@ use crate::sim::curves::{RewardCurve, TIME_POINTS};
 use crate::sim::TrialPath;
 
 /// A CSV writer into memory, `\n`-terminated.
-fn writer(capacity: usize) -> csv::Writer<Vec<u8>> {
+pub fn writer(capacity: usize) -> csv::Writer<Vec<u8>> {
     csv::WriterBuilder::new()
         .terminator(csv::Terminator::Any(b'\n'))
         .from_writer(Vec::with_capacity(capacity))
 }
 
 /// Writes one record; writing into a Vec cannot fail.
-fn record(w: &mut csv::Writer<Vec<u8>>, fields: &[&str]) {
+pub fn record(w: &mut csv::Writer<Vec<u8>>, fields: &[&str]) {
     w.write_record(fields).expect("writing CSV into memory");
 }
 
 /// The text of a finished writer.
-fn finish(w: csv::Writer<Vec<u8>>) -> String {
+pub fn finish(w: csv::Writer<Vec<u8>>) -> String {
     let bytes = w.into_inner().expect("flushing CSV into memory");
     String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
 }

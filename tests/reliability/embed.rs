@@ -168,6 +168,20 @@ fn a_resume_never_continues_over_changed_images_or_changed_rows() {
     );
     assert_eq!(std::fs::read(&out).unwrap(), full_bytes);
     assert!(!partial.exists() && !progress_path(&out).exists());
+    std::fs::remove_file(&out).unwrap();
+
+    // A partial cut short on disk (a full disk, a copy that stopped): start over.
+    fake_partial(&imgs, &out, 2);
+    let bytes = std::fs::read(&partial).unwrap();
+    std::fs::write(&partial, &bytes[..bytes.len() - 37]).unwrap();
+    let notices = assert_ok(&embed("tokens_p.onnx", &imgs, &out, &[]));
+    let said = format!(
+        "{}: its header is not a valid store header; starting over",
+        s(&partial)
+    );
+    assert!(notices.contains(&said), "{notices}");
+    assert_eq!(std::fs::read(&out).unwrap(), full_bytes);
+    assert!(!partial.exists() && !progress_path(&out).exists());
 }
 
 #[test]

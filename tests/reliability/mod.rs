@@ -147,11 +147,12 @@ fn spawn(args: &[String]) -> std::process::Child {
 }
 
 /// Two real writers: starts `args`, waits until its lock file `lock` appears, then runs
-/// `args` again while the first holds it. The second must be refused, naming the lock
-/// (`lock_name`) and the first's pid, and the first succeed; `check` then sees the output.
-/// The second's own start-up (loading inputs) can outlast a short first run, and then it
-/// runs after it, which is no refusal to see: that attempt is checked the same way and
-/// repeated, up to `attempts` times.
+/// `args` again while the first holds it. One must be refused, naming the lock
+/// (`lock_name`) and the other's pid, and the other succeed; `check` then sees the output.
+/// The second is almost always the one refused, but the file appears just before it is
+/// locked, so in that instant the second can take it first. And the second's own start-up
+/// (loading inputs) can outlast a short first run, so that it runs after it: no refusal to
+/// see, so that attempt is checked the same way and repeated, up to `attempts` times.
 pub fn second_while_first_runs(
     args: &[String],
     lock: &Path,
@@ -161,7 +162,6 @@ pub fn second_while_first_runs(
 ) {
     for _ in 0..attempts {
         let first = spawn(args);
-        let pid = first.id();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
         while !lock.exists() {
             assert!(
@@ -170,11 +170,9 @@ pub fn second_while_first_runs(
             );
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
-        let second = spawn(args).wait_with_output().unwrap();
-        assert_ok(&first.wait_with_output().unwrap());
+        let refused = judge([first, spawn(args)], lock_name);
         check();
-        if !second.status.success() {
-            assert_refused(&second, &[lock_name, &format!("locked by pid {pid}")]);
+        if refused {
             return;
         }
     }
@@ -188,19 +186,22 @@ pub fn second_while_first_runs(
 pub fn race(args: &[String], lock_name: &str, rounds: usize, mut check: impl FnMut()) -> usize {
     let mut refused = 0;
     for _ in 0..rounds {
-        let (a, b) = (spawn(args), spawn(args));
-        let pids = [a.id(), b.id()];
-        let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
-        match outs.iter().position(|o| !o.status.success()) {
-            None => {}
-            Some(loser) => {
-                refused += 1;
-                assert_ok(&outs[1 - loser]);
-                let by = format!("locked by pid {}", pids[1 - loser]);
-                assert_refused(&outs[loser], &[lock_name, &by]);
-            }
-        }
+        refused += usize::from(judge([spawn(args), spawn(args)], lock_name));
         check();
     }
     refused
+}
+
+/// Waits for two writers of one output. Both may succeed (one ran after the other), or one
+/// is refused naming `lock_name` and the winner's pid while the winner succeeds: then true.
+fn judge(runs: [std::process::Child; 2], lock_name: &str) -> bool {
+    let pids = runs.each_ref().map(|c| c.id());
+    let outs = runs.map(|c| c.wait_with_output().unwrap());
+    let Some(loser) = outs.iter().position(|o| !o.status.success()) else {
+        return false;
+    };
+    assert_ok(&outs[1 - loser]);
+    let by = format!("locked by pid {}", pids[1 - loser]);
+    assert_refused(&outs[loser], &[lock_name, &by]);
+    true
 }

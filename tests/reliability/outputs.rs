@@ -912,6 +912,24 @@ fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
         );
         assert_eq!(notices.contains(&line), warns, "{notices}");
     }
+    // An experiment file's empty policy lists are refused, naming the key and its line.
+    for (key, line) in [("policies", 3), ("initial_image_policies", 4)] {
+        let text = format!(
+            "name = \"e\"\ntrials = 1\n{}{key} = []\n[[site]]\nname = \"s\"\ndir = \"site\"\n",
+            if line == 4 {
+                "initial_images = 2\n"
+            } else {
+                ""
+            }
+        );
+        let exp = tmp.path().join(format!("{key}.toml"));
+        std::fs::write(&exp, text).unwrap();
+        let ev = tmp.path().join(format!("ev-{key}"));
+        let o = reefscout(&["evaluate", s(&exp), "--out", s(&ev)]);
+        let want = format!("line {line}: key {key}: the list is empty");
+        assert_refused(&o, &[s(&exp), &want]);
+        assert!(!ev.exists());
+    }
     assert_eq!(snapshot(&site), inputs);
 }
 
@@ -1337,4 +1355,93 @@ fn non_finite_values_in_a_store_or_exemplar_file_are_refused_and_zero_vectors_wa
         &good_exemplars,
     ));
     assert!(!notices.contains("all zero"), "{notices}");
+}
+
+#[test]
+fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dotted_names_are_refused(
+) {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let manifest = std::fs::read_to_string(site.join("site.toml")).unwrap();
+    let (site_name, species) = ("reef, \"north\"", "gorgonia, \"ventalina\"");
+    let renamed = manifest
+        .replace("name = \"small\"", "name = 'reef, \"north\"'")
+        .replace("gorgonia = 1", "'gorgonia, \"ventalina\"' = 1");
+    std::fs::write(site.join("site.toml"), renamed).unwrap();
+    let inputs = snapshot(&site);
+    let out = tmp.path().join("out");
+    let o = reefscout(&[
+        "simulate",
+        "--site",
+        s(&site),
+        "--species",
+        species,
+        "--out",
+        s(&out),
+        "--trials",
+        "2",
+        "--k",
+        "4",
+        "--capacity",
+        "8",
+        "--backend",
+        "cpu",
+        "--policies",
+        "target",
+    ]);
+    assert_ok(&o);
+    // Read back by a CSV reader, the names are whole fields.
+    let mut rows = csv::Reader::from_path(out.join("curves.csv")).unwrap();
+    let headers = rows.headers().unwrap().clone();
+    let col = |name: &str| headers.iter().position(|h| h == name).unwrap();
+    let (sc, pc) = (col("site"), col("species"));
+    let mut n = 0;
+    for r in rows.records() {
+        let r = r.unwrap();
+        assert_eq!((&r[sc], &r[pc]), (site_name, species));
+        n += 1;
+    }
+    assert!(n >= 2, "{n} rows");
+    // Every file stays inside the output folder.
+    for p in snapshot(tmp.path()).keys() {
+        assert!(p.starts_with(&out) || p.starts_with(&site), "{p:?} outside");
+    }
+
+    let exp = write_exp(
+        tmp.path(),
+        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
+         name = \"s\"\ndir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
+    );
+    let ev = tmp.path().join("ev");
+    assert_ok(&reefscout(&["evaluate", s(&exp), "--out", s(&ev)]));
+    let mut rows = csv::Reader::from_path(ev.join("results.csv")).unwrap();
+    let headers = rows.headers().unwrap().clone();
+    let spc = headers.iter().position(|h| h == "species").unwrap();
+    let records: Vec<_> = rows.records().map(Result::unwrap).collect();
+    assert!(!records.is_empty());
+    assert!(records.iter().all(|r| &r[spc] == species));
+    assert_eq!(snapshot(&site), inputs);
+
+    // A species named `..` or with a slash would name files outside: refused at load.
+    for bad in ["..", "a/b"] {
+        let text = manifest.replace("gorgonia = 1", &format!("\"{bad}\" = 1"));
+        std::fs::write(site.join("site.toml"), text).unwrap();
+        let o = reefscout(&[
+            "simulate",
+            "--site",
+            s(&site),
+            "--species",
+            bad,
+            "--out",
+            s(&tmp.path().join("bad")),
+            "--backend",
+            "cpu",
+        ]);
+        assert_refused(
+            &o,
+            &["site.toml", "ground_truth.species", "names output files"],
+        );
+        assert!(!tmp.path().join("bad").exists());
+    }
 }

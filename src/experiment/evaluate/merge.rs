@@ -9,7 +9,6 @@ use super::{findings, units};
 use crate::sim::curves::TIME_POINTS;
 use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
-use std::fmt::Write;
 use std::path::Path;
 
 /// The header of `results.csv`, without the newline.
@@ -29,36 +28,39 @@ pub fn sort_records(records: &mut [UnitRecord]) {
 pub fn results_csv(records: &[UnitRecord]) -> String {
     let mut sorted = records.to_vec();
     sort_records(&mut sorted);
-    let mut out = String::new();
-    out.push_str(HEADER);
-    out.push('\n');
+    use crate::report::csv::{finish, record, writer};
+    let mut w = writer(64 + sorted.len() * TIME_POINTS * 96);
+    record(&mut w, &HEADER.split(',').collect::<Vec<_>>());
     for r in &sorted {
         let u = &r.unit;
         let mut curves = r.curves.clone();
         curves.sort_by(|a, b| (&a.policy, &a.context).cmp(&(&b.policy, &b.context)));
         for c in &curves {
             for t in 0..TIME_POINTS.min(c.mean_pct.len()) {
-                let _ = writeln!(
-                    out,
-                    "{},{},{},{},{},{},{},{},{},{},{t},{:.4},{:.4},{}",
-                    u.site,
-                    u.species,
-                    u.init,
-                    u.sigma_target,
-                    u.sigma_context,
-                    u.tau,
-                    u.k,
-                    u.capacity,
-                    c.policy,
-                    c.context,
-                    c.mean_pct[t],
-                    c.std_pct[t],
-                    c.trials
+                let fields = [
+                    u.site.clone(),
+                    u.species.clone(),
+                    u.init.to_string(),
+                    u.sigma_target.to_string(),
+                    u.sigma_context.to_string(),
+                    u.tau.to_string(),
+                    u.k.to_string(),
+                    u.capacity.to_string(),
+                    c.policy.to_string(),
+                    c.context.to_string(),
+                    t.to_string(),
+                    format!("{:.4}", c.mean_pct[t]),
+                    format!("{:.4}", c.std_pct[t]),
+                    c.trials.to_string(),
+                ];
+                record(
+                    &mut w,
+                    &fields.iter().map(String::as_str).collect::<Vec<_>>(),
                 );
             }
         }
     }
-    out
+    finish(w)
 }
 
 /// What a report found.
