@@ -245,6 +245,37 @@ fn undeclared_label_values_and_an_undecodable_thumbnail_warn_with_counts() {
     let o = reefscout(&["site", "check", s(&clean), "--json"]);
     assert_ok(&o);
     assert!(!String::from_utf8_lossy(&o.stdout).contains("does not declare"));
+
+    // The same mask saved as a JPEG, the usual way a mask gets lossy: its stray values,
+    // counted here from the decoded bytes, are what the warning reports.
+    let jpeg = tmp.path().join("jpeg");
+    tiny_site(&jpeg, SITE_TOML, &clean_labels());
+    // 5 px a label pixel, so edges fall inside the JPEG's 8×8 blocks and ring.
+    let big: Vec<u8> = (0..40 * 40)
+        .map(|i| clean_labels()[(i / 40 / 5) * 8 + (i % 40) / 5])
+        .collect();
+    let mut bytes = Vec::new();
+    image::GrayImage::from_raw(40, 40, big)
+        .unwrap()
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    std::fs::write(jpeg.join("labels.png"), &bytes).unwrap();
+    let decoded = image::load_from_memory(&bytes).unwrap().to_luma8();
+    let stray = decoded
+        .pixels()
+        .filter(|p| ![0, 1, 10].contains(&p.0[0]))
+        .count();
+    assert!(stray > 0, "the JPEG kept every value");
+    let o = reefscout(&["site", "check", s(&jpeg), "--json"]);
+    assert_ok(&o);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains(&format!("{stray} of 1600 pixels")),
+        "{stray}: {out}"
+    );
 }
 
 #[test]
@@ -295,6 +326,24 @@ fn an_io_error_prints_the_os_error_once() {
     let os = std::io::Error::from_raw_os_error(2).to_string();
     let os = os.split(" (os error").next().unwrap();
     assert_eq!(msg.matches(os).count(), 1, "{msg}");
+    // A file where a folder should be (ENOTDIR), and an experiment file that is missing.
+    let file = tmp.path().join("a_file");
+    std::fs::write(&file, b"x").unwrap();
+    let msg = assert_refused(
+        &reefscout(&["site", "check", s(&file.join("sub"))]),
+        &["sub"],
+    );
+    let os = std::io::Error::from_raw_os_error(20).to_string();
+    let os = os.split(" (os error").next().unwrap();
+    assert_eq!(msg.matches(os).count(), 1, "{msg}");
+    let exp = tmp.path().join("none.toml");
+    let out = tmp.path().join("out");
+    let msg = assert_refused(
+        &reefscout(&["evaluate", s(&exp), "--out", s(&out)]),
+        &["none.toml"],
+    );
+    assert_eq!(msg.matches("No such file or directory").count(), 1, "{msg}");
+    assert!(!out.exists());
 }
 
 #[test]
