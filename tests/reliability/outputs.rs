@@ -100,26 +100,44 @@ fn small_site(dir: &Path) {
     store.finish().unwrap();
 }
 
-fn simulate(site: &Path, out: &Path, extra: &[&str]) -> Output {
+/// `simulate` of `species` at `site` into `out` on the CPU engine, then `extra`.
+fn simulate_argv(site: &Path, species: &str, out: &Path, extra: &[&str]) -> Vec<String> {
     let mut args = vec![
         "simulate",
         "--site",
         s(site),
         "--species",
-        "gorgonia",
+        species,
         "--out",
         s(out),
-        "--trials",
-        "3",
-        "--k",
-        "4",
-        "--capacity",
-        "8",
-        "--backend",
-        "cpu",
     ];
+    args.extend(["--backend", "cpu"]);
     args.extend_from_slice(extra);
-    reefscout(&args)
+    args.into_iter().map(String::from).collect()
+}
+
+/// Two quick trials of the Target policy, with a context buffer that fits the store.
+const QUICK_TARGET: [&str; 8] = [
+    "--trials",
+    "2",
+    "--k",
+    "4",
+    "--capacity",
+    "8",
+    "--policies",
+    "target",
+];
+
+/// Runs reefscout with `argv`.
+fn run_argv(argv: &[String]) -> Output {
+    reefscout(&argv.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// A 3-trial `simulate` of gorgonia at `site` (K = 4, M = 8), then `extra`.
+fn simulate(site: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["--trials", "3", "--k", "4", "--capacity", "8"];
+    args.extend_from_slice(extra);
+    run_argv(&simulate_argv(site, "gorgonia", out, &args))
 }
 
 /// The names under `dir` (not recursive), sorted.
@@ -211,11 +229,13 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
     // 40000 trials would take this site well over 5 s, so a refusal inside 5 s came before
     // the trials.
     for (o, extra, fragments) in &cases {
-        let mut args = vec!["simulate", "--site", s(&site), "--species", "gorgonia"];
-        args.extend(["--out", s(o), "--trials", "40000", "--backend", "cpu"]);
+        let mut args = vec!["--trials", "40000"];
         args.extend(extra.iter().map(String::as_str));
         let t0 = std::time::Instant::now();
-        assert_refused(&reefscout(&args), fragments);
+        assert_refused(
+            &run_argv(&simulate_argv(&site, "gorgonia", o, &args)),
+            fragments,
+        );
         assert!(t0.elapsed().as_secs() < 5, "{o:?}: refused only after work");
         assert!(!out.exists(), "{o:?}: wrote {out:?}");
         assert_eq!(snapshot(&site), inputs, "{o:?}: an input changed");
@@ -794,21 +814,7 @@ fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
     let site = tmp.path().join("site");
     small_site(&site);
     let inputs = snapshot(&site);
-    let run = |out: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "simulate",
-            "--site",
-            s(&site),
-            "--species",
-            "gorgonia",
-            "--out",
-            s(out),
-            "--backend",
-            "cpu",
-        ];
-        args.extend_from_slice(extra);
-        reefscout(&args)
-    };
+    let run = |out: &Path, extra: &[&str]| run_argv(&simulate_argv(&site, "gorgonia", out, extra));
     let out = tmp.path().join("out");
     let refusals: [(&[&str], &[&str]); 3] = [
         (&["--trials", "0"], &["invalid setting --trials=0", "≥ 1"]),
@@ -850,19 +856,7 @@ fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
     );
 
     let quiet = tmp.path().join("quiet");
-    let notices = assert_ok(&run(
-        &quiet,
-        &[
-            "--trials",
-            "2",
-            "--k",
-            "4",
-            "--capacity",
-            "8",
-            "--policies",
-            "target",
-        ],
-    ));
+    let notices = assert_ok(&run(&quiet, &QUICK_TARGET));
     assert!(
         !notices.contains(empty) && !notices.contains(above),
         "{notices}"
@@ -1013,10 +1007,7 @@ fn trial_counts_sites_and_cache_caps_that_cannot_fit_in_memory_are_refused_befor
     ];
     for (extra, fragments) in &cases {
         let f: Vec<&str> = fragments.iter().map(String::as_str).collect();
-        let mut args = vec!["simulate", "--site", s(&site), "--species", "gorgonia"];
-        args.extend_from_slice(&["--out", s(&out), "--backend", "cpu"]);
-        args.extend_from_slice(extra);
-        let o = reefscout(&args);
+        let o = run_argv(&simulate_argv(&site, "gorgonia", &out, extra));
         assert_refused(&o, &[&f[..], &["of memory"]].concat());
     }
     let demo = reefscout(&["demo", "--no-imagery", "--trials", huge, "--out", s(&out)]);
@@ -1134,31 +1125,10 @@ fn two_real_writers_of_one_folder_leave_one_whole_output_and_the_second_is_told_
     let inputs = snapshot(&site);
     let out = tmp.path().join("out");
     // Enough trials that a run holds its lock for a while after taking it.
-    let args: Vec<String> = [
-        "simulate",
-        "--site",
-        s(&site),
-        "--species",
-        "gorgonia",
-        "--out",
-        s(&out),
-        "--trials",
-        "1500",
-        "--k",
-        "4",
-        "--capacity",
-        "8",
-        "--backend",
-        "cpu",
-    ]
-    .map(String::from)
-    .to_vec();
+    let long = ["--trials", "1500", "--k", "4", "--capacity", "8"];
+    let args = simulate_argv(&site, "gorgonia", &out, &long);
     let lone = tmp.path().join("lone");
-    let mut lone_args = args.clone();
-    lone_args[6] = s(&lone).to_string();
-    assert_ok(&reefscout(
-        &lone_args.iter().map(String::as_str).collect::<Vec<_>>(),
-    ));
+    assert_ok(&run_argv(&simulate_argv(&site, "gorgonia", &lone, &long)));
     let whole = comparable(&lone);
 
     second_while_first_runs(&args, &lock_path(&out), "out.lock", 5, || {
@@ -1371,26 +1341,12 @@ fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dott
     std::fs::write(site.join("site.toml"), renamed).unwrap();
     let inputs = snapshot(&site);
     let out = tmp.path().join("out");
-    let o = reefscout(&[
-        "simulate",
-        "--site",
-        s(&site),
-        "--species",
+    assert_ok(&run_argv(&simulate_argv(
+        &site,
         species,
-        "--out",
-        s(&out),
-        "--trials",
-        "2",
-        "--k",
-        "4",
-        "--capacity",
-        "8",
-        "--backend",
-        "cpu",
-        "--policies",
-        "target",
-    ]);
-    assert_ok(&o);
+        &out,
+        &QUICK_TARGET,
+    )));
     // Read back by a CSV reader, the names are whole fields.
     let mut rows = csv::Reader::from_path(out.join("curves.csv")).unwrap();
     let headers = rows.headers().unwrap().clone();
@@ -1427,17 +1383,7 @@ fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dott
     for bad in ["..", "a/b"] {
         let text = manifest.replace("gorgonia = 1", &format!("\"{bad}\" = 1"));
         std::fs::write(site.join("site.toml"), text).unwrap();
-        let o = reefscout(&[
-            "simulate",
-            "--site",
-            s(&site),
-            "--species",
-            bad,
-            "--out",
-            s(&tmp.path().join("bad")),
-            "--backend",
-            "cpu",
-        ]);
+        let o = run_argv(&simulate_argv(&site, bad, &tmp.path().join("bad"), &[]));
         assert_refused(
             &o,
             &["site.toml", "ground_truth.species", "names output files"],
