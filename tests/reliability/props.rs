@@ -1,6 +1,7 @@
 //! A short property-test smoke over the parsers the fuzz targets in `fuzz/` cover, on random
 //! and mutated input: none may panic, and the CSV writer's quoting must round-trip any name.
-//! Seconds in CI; the fuzz targets run the same functions for much longer.
+//! About 20 s of CI time (150 000 cases per parser); the fuzz targets run the same functions
+//! for an hour each.
 
 use proptest::prelude::*;
 use reefscout::embed::onnx::slice_patch_tokens;
@@ -43,6 +44,15 @@ fn mutated(name: &'static str) -> impl Strategy<Value = Vec<u8>> {
     })
 }
 
+/// Cases per parser: sized so the eight together take some tens of seconds of CI time;
+/// `REEFSCOUT_SMOKE_CASES` overrides it.
+fn smoke_cases() -> u32 {
+    std::env::var("REEFSCOUT_SMOKE_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(150_000)
+}
+
 fn grid() -> Grid {
     Grid {
         rows: 4,
@@ -52,7 +62,7 @@ fn grid() -> Grid {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: smoke_cases(), ..ProptestConfig::default() })]
 
     #[test]
     fn site_toml_never_panics(bytes in mutated("site_toml/tiny.toml")) {
