@@ -31,9 +31,9 @@ pub struct BenchArgs {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    let shapes = select_shapes("shapes", &args.shapes)?;
+    let shapes = select_shapes("--shapes", &args.shapes)?;
     if args.reps == 0 {
-        return Err(Error::config("reps", 0, "need at least one timed pass").into());
+        return Err(Error::config("--reps", 0, "need at least one timed pass").into());
     }
     let mut engines: Vec<Box<dyn ScoreEngine>> = Vec::new();
     for &b in &args.backends {

@@ -46,27 +46,10 @@ impl LabelConfig {
     }
 }
 
-/// Checks a `[σ_target, σ_context]` pair; `field` names it in the error.
+/// Checks a `[σ_target, σ_context]` pair, as every survey command does; `field` names it
+/// in the error.
 pub fn check_sigma(field: &str, sigma: &[f32]) -> Result<[f32; 2]> {
-    match sigma {
-        [t, c]
-            if [t, c]
-                .iter()
-                .all(|s| s.is_finite() && (0.0..=1.0).contains(*s)) =>
-        {
-            Ok([*t, *c])
-        }
-        [_, _] => Err(Error::config(
-            field,
-            format!("{sigma:?}"),
-            "thresholds lie in [0, 1]",
-        )),
-        _ => Err(Error::config(
-            field,
-            format!("{sigma:?}"),
-            "give two thresholds: σ_target, σ_context",
-        )),
-    }
+    crate::survey::scorer::Thresholds::from_slice(field, sigma).map(|t| [t.target, t.context])
 }
 
 /// Everything the routes read; built once, shared by every request.

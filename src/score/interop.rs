@@ -48,7 +48,7 @@ pub fn load_inputs(args: &ScoreRequest) -> Result<ScoreInputs> {
 
     if args.classes.is_empty() || args.classes.len() > 255 {
         return Err(Error::config(
-            "classes",
+            "--classes",
             args.classes.join(","),
             "need 1 to 255 classes",
         ));
@@ -78,7 +78,7 @@ pub fn load_inputs(args: &ScoreRequest) -> Result<ScoreInputs> {
         split: args.split,
         epsilon: ScoreParams::epsilon_for_dim(dim),
     };
-    params.validate(patches, classes.len())?;
+    params.validate_named(patches, classes.len(), ["--classes", "--sigma", "--split"])?;
     Ok(ScoreInputs {
         store,
         classes,

@@ -135,14 +135,31 @@ impl ScoreParams {
 
     /// Checks the parameters against a patch count and a class count.
     pub fn validate(&self, patches: usize, classes: usize) -> Result<usize> {
+        self.validate_named(patches, classes, ["classes", "sigma", "split"])
+    }
+
+    /// [`ScoreParams::validate`], naming the class list, the thresholds and the split as
+    /// `names` (the flags a command takes them from).
+    pub fn validate_named(
+        &self,
+        patches: usize,
+        classes: usize,
+        names: [&str; 3],
+    ) -> Result<usize> {
+        let [classes_name, sigma_name, split_name] = names;
         let side = grid_side("patches", patches)?;
         if classes == 0 || classes > 255 {
-            return Err(Error::config("classes", classes, "need 1 to 255 classes"));
+            return Err(Error::config(
+                classes_name,
+                classes,
+                "need 1 to 255 classes",
+            ));
         }
         if self.sigma.len() != classes {
+            let given: Vec<String> = self.sigma.iter().map(f32::to_string).collect();
             return Err(Error::config(
-                "sigma",
-                format!("{:?}", self.sigma),
+                sigma_name,
+                given.join(","),
                 format!("need one threshold per class ({classes})"),
             ));
         }
@@ -151,11 +168,11 @@ impl ScoreParams {
             .iter()
             .find(|s| !(s.is_finite() && (0.0..=1.0).contains(*s)))
         {
-            return Err(Error::config("sigma", s, "thresholds lie in [0, 1]"));
+            return Err(Error::config(sigma_name, s, "thresholds lie in [0, 1]"));
         }
         if self.split == 0 || self.split > side {
             return Err(Error::config(
-                "split",
+                split_name,
                 self.split,
                 format!("must lie in 1..={side} for a {side}×{side} patch grid"),
             ));

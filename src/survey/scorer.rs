@@ -49,11 +49,14 @@ impl Thresholds {
                     context: *c,
                 })
             }
-            _ => Err(Error::config(
-                flag,
-                format!("{sigma:?}"),
-                "the survey needs two thresholds, target,context",
-            )),
+            _ => {
+                let given: Vec<String> = sigma.iter().map(f32::to_string).collect();
+                Err(Error::config(
+                    flag,
+                    given.join(","),
+                    "the survey needs two thresholds, target,context",
+                ))
+            }
         }
     }
 

@@ -1391,3 +1391,53 @@ fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dott
         assert!(!tmp.path().join("bad").exists());
     }
 }
+
+#[test]
+fn score_and_bench_refusals_name_their_flags_as_typed() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    let patches = site.join("embeddings.safetensors");
+    let exemplars = tmp.path().join("ex.safetensors");
+    write_exemplars(&exemplars);
+    let out = tmp.path().join("scores.safetensors");
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["--sigma", "2,0.1"],
+            "invalid setting --sigma=2: thresholds lie in [0, 1]",
+        ),
+        (
+            &["--sigma", "0.3"],
+            "invalid setting --sigma=0.3: need one threshold per class (2)",
+        ),
+        (
+            &["--split", "0"],
+            "invalid setting --split=0: must lie in 1..=3",
+        ),
+    ];
+    for (extra, want) in cases {
+        let mut args = vec![
+            "score",
+            "--patches",
+            s(&patches),
+            "--exemplars",
+            s(&exemplars),
+        ];
+        args.extend(["--backend", "cpu", "--out", s(&out)]);
+        args.extend_from_slice(extra);
+        assert_refused(&reefscout(&args), &[want]);
+        assert!(!out.exists());
+    }
+    let o = reefscout(&["bench", "--reps", "0"]);
+    assert_refused(&o, &["invalid setting --reps=0"]);
+    let o = reefscout(&["bench", "--shapes", "0x0"]);
+    assert_refused(&o, &["invalid setting --shapes=0x0: known shapes"]);
+    // One threshold where two are needed, shown as typed (not `[7.0]`).
+    let two = "invalid setting --sigma=0.7: the survey needs two thresholds";
+    let o = reefscout(&["label", "--site", s(&site), "--sigma", "0.7"]);
+    assert_refused(&o, &[two]);
+    assert_refused(
+        &simulate(&site, &tmp.path().join("o"), &["--sigma", "0.7"]),
+        &[two],
+    );
+}
