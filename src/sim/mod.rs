@@ -199,6 +199,19 @@ pub fn initial_sample(scorer: &mut dyn Scorer, clicks: &Clicks) -> Result<Sample
         .ok_or_else(|| Error::input("exemplar clicks", "gave no initial context sample"))
 }
 
+/// The species' ground-truth area, which rewards are shares of; a species with none is
+/// refused, since its rewards are undefined.
+pub fn rewarded_area(site: &Site, species: usize) -> Result<f64> {
+    let total = site.gt_total(species);
+    if total <= 0.0 {
+        return Err(Error::input(
+            format!("site {} species {}", site.name, site.species[species]),
+            "has no ground-truth area, so rewards are undefined",
+        ));
+    }
+    Ok(total)
+}
+
 /// Runs one species at one site: every policy of `cfg`, its trials in lockstep.
 pub fn run_species(
     site: &Site,
@@ -209,13 +222,7 @@ pub fn run_species(
     progress: &dyn Fn(u64),
 ) -> Result<SpeciesRun> {
     cfg.validate()?;
-    let total = site.gt_total(species);
-    if total <= 0.0 {
-        return Err(Error::input(
-            format!("site {} species {}", site.name, site.species[species]),
-            "has no ground-truth area, so rewards are undefined",
-        ));
-    }
+    let total = rewarded_area(site, species)?;
     let grid = &site.grid;
     let cells = grid.cells();
     let images = site.store.images();

@@ -1441,3 +1441,44 @@ fn score_and_bench_refusals_name_their_flags_as_typed() {
         &[two],
     );
 }
+
+#[test]
+fn evaluate_refuses_a_species_it_cannot_run_before_any_unit_of_its_site_runs() {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    // `zoanthus` is declared but never occurs in the labels: its rewards are undefined. Its
+    // unit sorts after gorgonia's, which used to run and be written first.
+    let manifest = std::fs::read_to_string(site.join("site.toml")).unwrap();
+    let manifest = manifest.replace("gorgonia = 1", "gorgonia = 1\nzoanthus = 2");
+    std::fs::write(site.join("site.toml"), manifest).unwrap();
+    let inputs = snapshot(&site);
+    let exp = write_exp(
+        tmp.path(),
+        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
+         name = \"s\"\ndir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
+    );
+    let ev = tmp.path().join("ev");
+    let plan = reefscout(&["evaluate", s(&exp), "--out", s(&ev), "--plan"]);
+    let plan = String::from_utf8_lossy(&plan.stdout).into_owned();
+    let (g, z) = (
+        plan.find("s-gorgonia").unwrap(),
+        plan.find("s-zoanthus").unwrap(),
+    );
+    assert!(g < z, "{plan}");
+    let o = reefscout(&["evaluate", s(&exp), "--out", s(&ev)]);
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    let line = stderr.lines().last().unwrap_or("");
+    assert!(
+        line.starts_with("error: ") && line.contains("species zoanthus: has no ground-truth area"),
+        "{stderr}"
+    );
+    let units = ev.join("units");
+    assert!(
+        !units.exists() || names(&units).is_empty(),
+        "a unit ran before the refusal: {:?}",
+        names(&units)
+    );
+    assert_eq!(snapshot(&site), inputs);
+}

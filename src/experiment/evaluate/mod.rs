@@ -71,6 +71,14 @@ pub fn run(
         for w in &src.warnings {
             progress(Progress::Warning(w.clone()));
         }
+        // Every pending unit of the site has its reward area and initial clicks before any
+        // of them runs, so a species with nothing to reward or click is refused before the
+        // site's work begins.
+        for unit in &mine {
+            let species = src.site.species_index(&unit.species)?;
+            crate::sim::rewarded_area(&src.site, species)?;
+            run_unit::initial_clicks(spec, &src, site_spec, species, unit.init)?;
+        }
         for unit in mine {
             progress(Progress::Unit(unit.id()));
             let start = Instant::now();
