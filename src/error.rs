@@ -68,6 +68,15 @@ impl Error {
     }
 }
 
+/// A list setting as the user types it, comma-separated (`0.3,0.1`), for an error's value.
+pub fn typed_list<T: ToString>(items: &[T]) -> String {
+    items
+        .iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 /// `text` unchanged, unless it is a number written in more than 16 characters (`1e300` as
 /// f64 prints 301 digits): then its exponent form to 6 significant figures, trailing zeros
 /// dropped (`1e300`, `1.84467e19`, `3e-1`).

@@ -4,7 +4,9 @@
 use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
-use crate::sim::budget::{cache_bytes, check_trials_fit, default_cache_mib, synthetic_store_bytes};
+use crate::sim::budget::{
+    cache_bytes, check_synthetic_store_fits, check_trials_fit, default_cache_mib, synthetic_grid,
+};
 use crate::sim::curves::TABLE_TIMES;
 use crate::sim::SimConfig;
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
@@ -118,13 +120,14 @@ impl DemoArgs {
                 "name at least one site",
             ));
         }
-        crate::util::memory::check_estimate(
+        check_synthetic_store_fits(
             &format!(
                 "--grid {} --patch-side {} --dim {}",
                 self.grid, self.patch_side, self.dim
             ),
-            "one synthetic site's f32 embedding store",
-            synthetic_store_bytes(self.grid, self.patch_side, self.dim),
+            self.grid,
+            self.patch_side,
+            self.dim,
         )?;
         let mut sim = SimConfig::new(self.dim);
         sim.seed = self.seed;
@@ -136,14 +139,9 @@ impl DemoArgs {
         )?;
         self.survey.apply(&mut sim)?;
         sim.validate()?;
-        let grid = crate::site::Grid {
-            rows: self.grid,
-            cols: self.grid,
-            cell_m: 1.0,
-        };
         check_trials_fit(
             &format!("--trials {} --grid {}", self.trials, self.grid),
-            &grid,
+            &synthetic_grid(self.grid),
             &sim.policies,
             self.trials,
         )?;

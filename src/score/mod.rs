@@ -156,10 +156,9 @@ impl ScoreParams {
             ));
         }
         if self.sigma.len() != classes {
-            let given: Vec<String> = self.sigma.iter().map(f32::to_string).collect();
             return Err(Error::config(
                 sigma_name,
-                given.join(","),
+                crate::error::typed_list(&self.sigma),
                 format!("need one threshold per class ({classes})"),
             ));
         }

@@ -78,11 +78,28 @@ pub fn check_trials_fit(
     )
 }
 
-/// Bytes of a synthetic site's f32 embedding store: `grid`² images of `patch_side`²
-/// patches of `dim` floats.
-pub fn synthetic_store_bytes(grid: usize, patch_side: usize, dim: usize) -> u128 {
+/// Refuses a synthetic site whose f32 embedding store (`grid`² images of `patch_side`²
+/// patches of `dim` floats) would not fit in memory; `setting` names the three as the user
+/// wrote them.
+pub fn check_synthetic_store_fits(
+    setting: &str,
+    grid: usize,
+    patch_side: usize,
+    dim: usize,
+) -> Result<()> {
     let patches = patch_side as u128 * patch_side as u128;
-    grid as u128 * grid as u128 * patches * dim as u128 * 4
+    let bytes = grid as u128 * grid as u128 * patches * dim as u128 * 4;
+    check_estimate(setting, "one synthetic site's f32 embedding store", bytes)
+}
+
+/// The square grid of a synthetic site `side` cells a side, for the trials' estimate (the
+/// cell size enters no estimate).
+pub fn synthetic_grid(side: usize) -> Grid {
+    Grid {
+        rows: side,
+        cols: side,
+        cell_m: 1.0,
+    }
 }
 
 #[cfg(test)]
@@ -92,11 +109,7 @@ mod tests {
 
     #[test]
     fn trial_state_grows_with_trials_and_the_gp_factor_with_the_grid_squared() {
-        let grid = |n| Grid {
-            rows: n,
-            cols: n,
-            cell_m: 1.0,
-        };
+        let grid = synthetic_grid;
         // The lawnmower comes first in every list, and runs once whatever the trial count.
         let [lawn, greedy, gp] = ["lawnmower", "target", "gp-ucb:target"]
             .map(|p| parse_policies(&[p.to_string()]).unwrap());

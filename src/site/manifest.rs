@@ -219,6 +219,25 @@ pub struct Manifest {
     pub hard_labels: Option<Vec<u8>>,
 }
 
+/// Reads and checks `dir/site.toml` alone, no other file of the site: what a run needs to
+/// know of a site (its grid, its store) before it loads it.
+pub fn read_manifest(dir: &Path) -> Result<Manifest> {
+    read_manifest_with(dir, true)
+}
+
+fn read_manifest_with(dir: &Path, need_ground_truth: bool) -> Result<Manifest> {
+    let manifest_path = dir.join(SITE_TOML);
+    let text = crate::util::inputs::read_text(&manifest_path, "file")?;
+    parse_manifest_with(&manifest_path, &text, need_ground_truth)
+}
+
+impl Manifest {
+    /// The embedding store's path, for the site in `dir` (it need not exist yet).
+    pub fn store_path(&self, dir: &Path) -> PathBuf {
+        dir.join(&self.toml.embeddings.store)
+    }
+}
+
 /// Parses and checks `site.toml`'s text; `mp` names the file in errors. Pure, so the fuzz
 /// targets call it.
 pub fn parse_manifest(mp: &Path, text: &str) -> Result<Manifest> {
@@ -406,7 +425,8 @@ impl SiteDir {
 
     fn load_with(dir: &Path, need_ground_truth: bool) -> Result<SiteDir> {
         let manifest_path = dir.join(SITE_TOML);
-        let text = crate::util::inputs::read_text(&manifest_path, "file")?;
+        let manifest = read_manifest_with(dir, need_ground_truth)?;
+        let store_path = manifest.store_path(dir);
         let Manifest {
             toml,
             ground_truth,
@@ -416,7 +436,7 @@ impl SiteDir {
             species,
             habitat_labels,
             hard_labels,
-        } = parse_manifest_with(&manifest_path, &text, need_ground_truth)?;
+        } = manifest;
         let gt = &ground_truth;
         let cameras_path = dir.join(&toml.images.cameras);
         let cameras = read_cameras(&cameras_path, &grid, origin)?;
@@ -477,7 +497,7 @@ impl SiteDir {
             cameras_path,
             image_dir: dir.join(&toml.images.dir),
             thumbnail: toml.images.thumbnail.as_ref().map(|t| dir.join(t)),
-            store_path: dir.join(&toml.embeddings.store),
+            store_path,
             manifest_path,
         })
     }

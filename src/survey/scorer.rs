@@ -49,14 +49,11 @@ impl Thresholds {
                     context: *c,
                 })
             }
-            _ => {
-                let given: Vec<String> = sigma.iter().map(f32::to_string).collect();
-                Err(Error::config(
-                    flag,
-                    given.join(","),
-                    "the survey needs two thresholds, target,context",
-                ))
-            }
+            _ => Err(Error::config(
+                flag,
+                crate::error::typed_list(sigma),
+                "the survey needs two thresholds, target,context",
+            )),
         }
     }
 

@@ -74,15 +74,14 @@ pub fn run(
         // Every pending unit of the site has its reward area and initial clicks before any
         // of them runs, so a species with nothing to reward or click is refused before the
         // site's work begins.
-        for unit in &mine {
-            let species = src.site.species_index(&unit.species)?;
-            crate::sim::rewarded_area(&src.site, species)?;
-            run_unit::initial_clicks(spec, &src, site_spec, species, unit.init)?;
-        }
-        for unit in mine {
+        let clicks = mine
+            .iter()
+            .map(|unit| run_unit::unit_clicks(spec, &src, site_spec, unit))
+            .collect::<Result<Vec<_>>>()?;
+        for (unit, clicks) in mine.into_iter().zip(clicks) {
             progress(Progress::Unit(unit.id()));
             let start = Instant::now();
-            let run = run_unit::run_unit(spec, &src, site_spec, unit, engine, &|n| {
+            let run = run_unit::run_unit(spec, &src, unit, clicks, engine, &|n| {
                 progress(Progress::Steps(n))
             })?;
             let record = state::UnitRecord::new(
@@ -131,9 +130,9 @@ pub fn unit_steps(spec: &ExperimentSpec, unit: &Unit) -> u64 {
         .find(|s| s.name == unit.site)
         .and_then(|s| match &s.source {
             spec::SiteSource::Synthetic { grid, .. } => Some((grid * grid) as u64),
-            spec::SiteSource::Dir { dir } => crate::site::manifest::SiteDir::load(dir)
+            spec::SiteSource::Dir { dir } => crate::site::manifest::read_manifest(dir)
                 .ok()
-                .map(|d| d.grid.cells() as u64),
+                .map(|m| m.grid.cells() as u64),
         })
         .unwrap_or(0)
 }

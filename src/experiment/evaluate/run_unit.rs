@@ -186,13 +186,26 @@ pub fn initial_clicks(
     Ok(chosen.pop().expect("init ≥ 1 draws"))
 }
 
-/// Runs one unit: every policy and trial of its configuration. The curves and maps carry
-/// the `[[site]]` name.
-pub fn run_unit(
+/// What a unit needs of its site before it runs, checked before any unit of the site runs:
+/// its species has a ground-truth area to reward, and its initial clicks (returned).
+pub fn unit_clicks(
     spec: &ExperimentSpec,
     src: &LoadedSource,
     site_spec: &SiteSpec,
     unit: &Unit,
+) -> Result<Clicks> {
+    let species = src.site.species_index(&unit.species)?;
+    crate::sim::rewarded_area(&src.site, species)?;
+    initial_clicks(spec, src, site_spec, species, unit.init)
+}
+
+/// Runs one unit from its initial clicks ([`unit_clicks`]): every policy and trial of its
+/// configuration. The curves and maps carry the `[[site]]` name.
+pub fn run_unit(
+    spec: &ExperimentSpec,
+    src: &LoadedSource,
+    unit: &Unit,
+    clicks: Clicks,
     engine: &dyn ScoreEngine,
     progress: &dyn Fn(u64),
 ) -> Result<SpeciesRun> {
@@ -210,7 +223,7 @@ pub fn run_unit(
         capacity: unit.capacity,
         tau: unit.tau,
     };
-    cfg.given_clicks = Some(initial_clicks(spec, src, site_spec, species, unit.init)?);
+    cfg.given_clicks = Some(clicks);
     let mut run = run_species(site, species, &src.hard, engine, &cfg, progress)?;
     run.site = unit.site.clone();
     for c in &mut run.curves {

@@ -8,8 +8,7 @@ use super::slurm::{self, SlurmOptions, SlurmScripts};
 use super::spec::{ExperimentSpec, SiteSource};
 use super::{state, unit_steps, units};
 use crate::score::backend::BackendChoice;
-use crate::site::manifest::SiteDir;
-use crate::site::Grid;
+use crate::site::manifest::read_manifest;
 use crate::store::file::StoreFile;
 use crate::util::lock::OutputLock;
 use crate::{Error, Result};
@@ -40,7 +39,7 @@ impl Experiment {
     /// store or trials' state would not fit in memory, naming the file and its keys, and
     /// returns warnings (a `k` above a site's patches per image).
     pub fn preflight(&self) -> Result<Vec<String>> {
-        use crate::sim::budget::{check_trials_fit, synthetic_store_bytes};
+        use crate::sim::budget::{check_synthetic_store_fits, check_trials_fit, synthetic_grid};
         let (spec, file) = (&self.spec, self.path.display());
         let max_k = spec.sweep.k.iter().copied().max().unwrap_or(0);
         // Initial image 0 runs `policies`; 1.. run `initial_image_policies`.
@@ -54,25 +53,22 @@ impl Experiment {
                     patch_side,
                     ..
                 } => {
-                    crate::util::memory::check_estimate(
+                    check_synthetic_store_fits(
                         &format!(
                             "{file}: site {} grid = {grid}, patch_side = {patch_side}, dim = {dim}",
                             site.name
                         ),
-                        "its f32 embedding store",
-                        synthetic_store_bytes(*grid, *patch_side, *dim),
+                        *grid,
+                        *patch_side,
+                        *dim,
                     )?;
-                    let g = Grid {
-                        rows: *grid,
-                        cols: *grid,
-                        cell_m: 1.0,
-                    };
-                    (g, patch_side * patch_side)
+                    (synthetic_grid(*grid), patch_side * patch_side)
                 }
                 SiteSource::Dir { dir } => {
-                    let d = SiteDir::load(dir)?;
-                    let patches = StoreFile::open(&d.store_path)?.meta().patches();
-                    (d.grid, patches)
+                    // The manifest and the store's header: the site is loaded when it runs.
+                    let m = read_manifest(dir)?;
+                    let patches = StoreFile::open(&m.store_path(dir))?.meta().patches();
+                    (m.grid, patches)
                 }
             };
             for &init in &inits {

@@ -83,12 +83,20 @@ impl RenderSpec {
     /// the settings are checked first.
     pub fn canvas_bytes(&self) -> Result<u128> {
         self.validate()?;
-        let cell_m = self.site_m / self.grid as f64;
-        let ppm = self.image_px as f64 / (cell_m * self.footprint_cells as f64);
-        let n = (self.site_m * ppm).round().max(self.grid as f64);
-        let margin = (self.image_px / 2) as f64 + (self.jitter_m * n / self.site_m).ceil() + 2.0;
+        let (n, margin) = self.extent_px();
         let side = n + 2.0 * margin;
         Ok((side * side * 4.0).min(u128::MAX as f64) as u128)
+    }
+
+    /// The grid's extent `n` and the canvas margin, in pixels, as [`Geometry`] lays them
+    /// out; in f64, so that the estimate of settings too large to render cannot overflow.
+    fn extent_px(&self) -> (f64, f64) {
+        let cell_m = self.site_m / self.grid as f64;
+        let nominal_ppm = self.image_px as f64 / (cell_m * self.footprint_cells as f64);
+        let n = (self.site_m * nominal_ppm).round().max(self.grid as f64);
+        let ppm = n / self.site_m;
+        let margin = (self.image_px / 2) as f64 + (self.jitter_m * ppm).ceil() + 2.0;
+        (n, margin)
     }
 
     fn validate(&self) -> Result<()> {
@@ -173,15 +181,14 @@ pub(super) struct Geometry {
 }
 
 impl Geometry {
+    /// Both extents are whole numbers of pixels, so the casts are exact for any canvas
+    /// that fits in memory.
     fn new(spec: &RenderSpec) -> Geometry {
-        let cell_m = spec.site_m / spec.grid as f64;
-        let nominal_ppm = spec.image_px as f64 / (cell_m * spec.footprint_cells as f64);
-        let n = ((spec.site_m * nominal_ppm).round() as usize).max(spec.grid);
-        let ppm = n as f64 / spec.site_m;
-        let margin = spec.image_px / 2 + (spec.jitter_m * ppm).ceil() as usize + 2;
+        let (n, margin) = spec.extent_px();
+        let (n, margin) = (n as usize, margin as usize);
         Geometry {
             n,
-            ppm,
+            ppm: n as f64 / spec.site_m,
             margin,
             side: n + 2 * margin,
         }
