@@ -3,7 +3,8 @@
 //! against a second writer and after a killed one, and kills at random moments.
 
 use super::{
-    assert_ok, assert_refused, plant_stale_lock, race, s, second_while_first_runs, snapshot,
+    assert_ok, assert_refused, plant_stale_lock, race, run_argv, s, second_while_first_runs,
+    snapshot,
 };
 use crate::common::{reefscout, rng, tempdir};
 use crate::embed::{fixture, have_onnxruntime, write_images};
@@ -232,6 +233,25 @@ fn a_second_writer_is_refused_naming_the_lock_and_a_stale_lock_is_replaced() {
     assert!(!tmp.path().join("t").exists());
 }
 
+/// `embed` of `imgs` into `out` with a model that keeps register tokens, one image a batch
+/// at 112 px: writing the rows takes most of a run.
+fn embed_rows_argv(imgs: &Path, out: &Path) -> Vec<String> {
+    let model = fixture("tokens_reg4.onnx");
+    [
+        "embed",
+        "--model",
+        s(&model),
+        "--images",
+        s(imgs),
+        "--out",
+        s(out),
+    ]
+    .into_iter()
+    .chain(["--size", "112", "--batch", "1"])
+    .map(String::from)
+    .collect()
+}
+
 #[test]
 fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
     if !have_onnxruntime("embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent") {
@@ -242,27 +262,10 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
     // Large images and --batch 1, so that writing the rows takes most of a run.
     write_images(&imgs, 45, 16, 1400, 1100);
     let inputs = snapshot(&imgs);
-    let model = fixture("tokens_reg4.onnx");
-    let args = |out: &Path| {
-        vec![
-            "embed".to_string(),
-            "--model".into(),
-            s(&model).into(),
-            "--images".into(),
-            s(&imgs).into(),
-            "--out".into(),
-            s(out).into(),
-            "--size".into(),
-            "112".into(),
-            "--batch".into(),
-            "1".into(),
-        ]
-    };
+    let args = |out: &Path| embed_rows_argv(&imgs, out);
     let full = tmp.path().join("full.safetensors");
     let t0 = std::time::Instant::now();
-    assert_ok(&reefscout(
-        &args(&full).iter().map(String::as_str).collect::<Vec<_>>(),
-    ));
+    assert_ok(&run_argv(&args(&full)));
     let full_ms = t0.elapsed().as_millis().max(50) as u64;
     let want = std::fs::read(&full).unwrap();
 
@@ -301,9 +304,7 @@ fn embed_killed_at_random_moments_leaves_the_store_complete_old_or_absent() {
         mid_rows >= 1,
         "no kill landed while rows were being written"
     );
-    assert_ok(&reefscout(
-        &args(&out).iter().map(String::as_str).collect::<Vec<_>>(),
-    ));
+    assert_ok(&run_argv(&args(&out)));
     assert_eq!(std::fs::read(&out).unwrap(), want);
     assert!(!partial_path(&out).exists() && !progress_path(&out).exists());
     assert!(!lock_path(&out).exists());
@@ -321,29 +322,10 @@ fn two_real_embeds_of_one_store_leave_one_whole_store_and_the_second_is_told_the
     let imgs = tmp.path().join("imgs");
     write_images(&imgs, 47, 40, 1400, 1100);
     let inputs = snapshot(&imgs);
-    let model = fixture("tokens_reg4.onnx");
     let out = tmp.path().join("s.safetensors");
-    let args: Vec<String> = [
-        "embed",
-        "--model",
-        s(&model),
-        "--images",
-        s(&imgs),
-        "--out",
-        s(&out),
-        "--size",
-        "112",
-        "--batch",
-        "1",
-    ]
-    .map(String::from)
-    .to_vec();
+    let args = embed_rows_argv(&imgs, &out);
     let lone = tmp.path().join("lone.safetensors");
-    let mut lone_args = args.clone();
-    lone_args[6] = s(&lone).to_string();
-    assert_ok(&reefscout(
-        &lone_args.iter().map(String::as_str).collect::<Vec<_>>(),
-    ));
+    assert_ok(&run_argv(&embed_rows_argv(&imgs, &lone)));
     let whole = std::fs::read(&lone).unwrap();
     let check = || {
         assert_eq!(

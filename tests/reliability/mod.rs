@@ -30,6 +30,17 @@ pub fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     out
 }
 
+/// Runs reefscout with `argv`.
+pub fn run_argv(argv: &[String]) -> Output {
+    crate::common::reefscout(&argv.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// Makes a FIFO at `path`: a reader that opened it would block for ever.
+pub fn mkfifo(path: &Path) {
+    let made = std::process::Command::new("mkfifo").arg(path).status();
+    assert!(made.is_ok_and(|s| s.success()), "mkfifo {path:?}");
+}
+
 /// Asserts a refusal: a non-zero exit, exactly one line on stderr starting `error: ` that
 /// mentions every fragment, and no panic.
 pub fn assert_refused(o: &Output, fragments: &[&str]) -> String {

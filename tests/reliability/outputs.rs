@@ -8,7 +8,8 @@
 //! d = 8), so a `simulate` takes a fraction of a second and needs no ONNX Runtime.
 
 use super::{
-    assert_ok, assert_refused, plant_stale_lock, race, s, second_while_first_runs, snapshot,
+    assert_ok, assert_refused, mkfifo, plant_stale_lock, race, run_argv, s,
+    second_while_first_runs, snapshot,
 };
 use crate::common::{normal, reefscout, rng, tempdir};
 use crate::evaluate::write_exp;
@@ -100,6 +101,14 @@ fn small_site(dir: &Path) {
     store.finish().unwrap();
 }
 
+/// A temporary folder holding the small site as `site/`.
+fn small_site_in_tmp() -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempdir();
+    let site = tmp.path().join("site");
+    small_site(&site);
+    (tmp, site)
+}
+
 /// `simulate` of `species` at `site` into `out` on the CPU engine, then `extra`.
 fn simulate_argv(site: &Path, species: &str, out: &Path, extra: &[&str]) -> Vec<String> {
     let mut args = vec![
@@ -128,9 +137,13 @@ const QUICK_TARGET: [&str; 8] = [
     "target",
 ];
 
-/// Runs reefscout with `argv`.
-fn run_argv(argv: &[String]) -> Output {
-    reefscout(&argv.iter().map(String::as_str).collect::<Vec<_>>())
+/// An experiment of one Target trial per unit on the site folder `dir` (beside the file),
+/// named `name`, with a context buffer that fits the small site's store.
+fn quick_experiment(name: &str, dir: &str) -> String {
+    format!(
+        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
+         name = \"{name}\"\ndir = \"{dir}\"\n[sweep]\nk = [4]\ncapacity = [8]\n"
+    )
 }
 
 /// A 3-trial `simulate` of gorgonia at `site` (K = 4, M = 8), then `extra`.
@@ -152,17 +165,11 @@ fn names(dir: &Path) -> Vec<String> {
 
 #[test]
 fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before_any_work() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     std::os::unix::fs::symlink(&site, tmp.path().join("link")).unwrap();
     let fifo = tmp.path().join("fifo");
-    assert!(std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap()
-        .success());
+    mkfifo(&fifo);
     let file = tmp.path().join("a_file");
     std::fs::write(&file, b"keep").unwrap();
     // A folder of the user's own: the run would replace it whole.
@@ -273,9 +280,7 @@ fn simulate_and_score_refuse_an_output_over_an_input_or_of_the_wrong_kind_before
 
 #[test]
 fn evaluate_refuses_an_output_over_an_input_or_of_the_wrong_kind_before_any_work() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     let exp_text = "name = \"e\"\ntrials = 2\nbackend = \"cpu\"\n[[site]]\nname = \"s\"\n\
                     dir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n";
@@ -313,9 +318,7 @@ fn evaluate_refuses_an_output_over_an_input_or_of_the_wrong_kind_before_any_work
 
 #[test]
 fn a_second_writer_of_an_output_folder_is_refused_naming_the_lock_and_a_stale_lock_is_replaced() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let out = tmp.path().join("out");
     assert_ok(&simulate(&site, &out, &[]));
     let before = snapshot(&out);
@@ -405,9 +408,7 @@ fn write_exemplars(path: &Path) {
 
 #[test]
 fn a_second_score_writing_the_same_file_is_refused_naming_the_lock() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let patches = site.join("embeddings.safetensors");
     let exemplars = site.join("exemplars.safetensors");
     write_exemplars(&exemplars);
@@ -609,9 +610,7 @@ fn kill_at_random(args: &[String], full_ms: u64, seed: u64, kills: usize, mut ch
 
 #[test]
 fn simulate_killed_at_random_moments_leaves_the_folder_complete_old_or_new() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     let args = |out: &Path| -> Vec<String> {
         [
@@ -810,9 +809,7 @@ fn evaluate_killed_at_random_moments_leaves_units_whole_and_the_report_old_or_ne
 
 #[test]
 fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     let run = |out: &Path, extra: &[&str]| run_argv(&simulate_argv(&site, "gorgonia", out, extra));
     let out = tmp.path().join("out");
@@ -929,16 +926,10 @@ fn flags_are_named_as_typed_and_empty_policies_or_a_k_above_the_patches_warn() {
 
 #[test]
 fn a_clicks_experiment_or_tensor_file_that_is_not_a_regular_file_is_refused_unread() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     let fifo = tmp.path().join("fifo");
-    assert!(std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap()
-        .success());
+    mkfifo(&fifo);
     let out = tmp.path().join("out");
     // A FIFO would block a reader forever and /dev/zero never ends: both are refused
     // before they are opened.
@@ -971,9 +962,7 @@ fn a_clicks_experiment_or_tensor_file_that_is_not_a_regular_file_is_refused_unre
 
 #[test]
 fn trial_counts_sites_and_cache_caps_that_cannot_fit_in_memory_are_refused_before_any_work() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let out = tmp.path().join("out");
     let huge = "1000000000000";
     let exp_text = |trials: &str, site_table: &str| {
@@ -1070,11 +1059,7 @@ fn site_files_that_are_not_regular_files_are_refused_unread_and_a_bad_thumbnail_
     };
     let fifo = |path: &Path| {
         std::fs::remove_file(path).unwrap();
-        assert!(std::process::Command::new("mkfifo")
-            .arg(path)
-            .status()
-            .unwrap()
-            .success());
+        mkfifo(path);
     };
     // Each as a FIFO, which a reader would block on forever.
     for (file, what) in [
@@ -1119,9 +1104,7 @@ fn site_files_that_are_not_regular_files_are_refused_unread_and_a_bad_thumbnail_
 
 #[test]
 fn two_real_writers_of_one_folder_leave_one_whole_output_and_the_second_is_told_the_lock() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let inputs = snapshot(&site);
     let out = tmp.path().join("out");
     // Enough trials that a run holds its lock for a while after taking it.
@@ -1289,11 +1272,7 @@ fn non_finite_values_in_a_store_or_exemplar_file_are_refused_and_zero_vectors_wa
     );
     let notices = assert_ok(&simulate(&zero, &out, &[]));
     assert!(notices.contains(&line), "{notices}");
-    let exp = write_exp(
-        tmp.path(),
-        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
-         name = \"z\"\ndir = \"zero-site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
-    );
+    let exp = write_exp(tmp.path(), &quick_experiment("z", "zero-site"));
     let notices = assert_ok(&reefscout(&[
         "evaluate",
         s(&exp),
@@ -1330,9 +1309,7 @@ fn non_finite_values_in_a_store_or_exemplar_file_are_refused_and_zero_vectors_wa
 #[test]
 fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dotted_names_are_refused(
 ) {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let manifest = std::fs::read_to_string(site.join("site.toml")).unwrap();
     let (site_name, species) = ("reef, \"north\"", "gorgonia, \"ventalina\"");
     let renamed = manifest
@@ -1364,11 +1341,7 @@ fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dott
         assert!(p.starts_with(&out) || p.starts_with(&site), "{p:?} outside");
     }
 
-    let exp = write_exp(
-        tmp.path(),
-        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
-         name = \"s\"\ndir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
-    );
+    let exp = write_exp(tmp.path(), &quick_experiment("s", "site"));
     let ev = tmp.path().join("ev");
     assert_ok(&reefscout(&["evaluate", s(&exp), "--out", s(&ev)]));
     let mut rows = csv::Reader::from_path(ev.join("results.csv")).unwrap();
@@ -1394,9 +1367,7 @@ fn names_with_commas_and_quotes_go_through_simulate_and_evaluate_quoted_and_dott
 
 #[test]
 fn score_and_bench_refusals_name_their_flags_as_typed() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     let patches = site.join("embeddings.safetensors");
     let exemplars = tmp.path().join("ex.safetensors");
     write_exemplars(&exemplars);
@@ -1444,20 +1415,14 @@ fn score_and_bench_refusals_name_their_flags_as_typed() {
 
 #[test]
 fn evaluate_refuses_a_species_it_cannot_run_before_any_unit_of_its_site_runs() {
-    let tmp = tempdir();
-    let site = tmp.path().join("site");
-    small_site(&site);
+    let (tmp, site) = small_site_in_tmp();
     // `zoanthus` is declared but never occurs in the labels: its rewards are undefined. Its
     // unit sorts after gorgonia's, which used to run and be written first.
     let manifest = std::fs::read_to_string(site.join("site.toml")).unwrap();
     let manifest = manifest.replace("gorgonia = 1", "gorgonia = 1\nzoanthus = 2");
     std::fs::write(site.join("site.toml"), manifest).unwrap();
     let inputs = snapshot(&site);
-    let exp = write_exp(
-        tmp.path(),
-        "name = \"e\"\ntrials = 1\nbackend = \"cpu\"\npolicies = [\"target\"]\n[[site]]\n\
-         name = \"s\"\ndir = \"site\"\n[sweep]\nk = [4]\ncapacity = [8]\n",
-    );
+    let exp = write_exp(tmp.path(), &quick_experiment("s", "site"));
     let ev = tmp.path().join("ev");
     let plan = reefscout(&["evaluate", s(&exp), "--out", s(&ev), "--plan"]);
     let plan = String::from_utf8_lossy(&plan.stdout).into_owned();

@@ -3,7 +3,7 @@
 //! undeclared values and a thumbnail that does not decode, non-finite store rows, and
 //! one-line I/O errors.
 
-use super::{assert_ok, assert_refused, jpeg_claiming, png_claiming, s, snapshot};
+use super::{assert_ok, assert_refused, jpeg_claiming, mkfifo, png_claiming, s, snapshot};
 use crate::common::{reefscout, tempdir};
 use reefscout::store::file::{partial_path, progress_path, PartialStore, StoreDtype, StoreFile};
 use reefscout::store::file::{StoreJob, StoreMeta};
@@ -86,11 +86,7 @@ fn non_regular_files_among_the_images_are_refused() {
     let fifo_dir = tmp.path().join("fifo");
     write_pngs(&fifo_dir, 2);
     let fifo = fifo_dir.join("pipe.png");
-    let made = std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap();
-    assert!(made.success());
+    mkfifo(&fifo);
     // A directory named like an image.
     let dir_dir = tmp.path().join("dir");
     write_pngs(&dir_dir, 2);
