@@ -104,7 +104,7 @@ pub fn clicks_json(data: &[u8]) {
 
 /// An experiment file (`evaluate EXP.toml`), its relative paths resolved against `/exp`.
 pub fn experiment_toml(data: &[u8]) {
-    let _ = reefscout::experiment::evaluate::spec::ExperimentSpec::parse(
+    let _ = reefscout::experiment::spec::ExperimentSpec::parse(
         &String::from_utf8_lossy(data),
         Path::new("/exp/experiment.toml"),
     );

@@ -1,7 +1,7 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
+use crate::experiment::demo::{self, run_into_folder, synthetic_defaults, DemoConfig};
 use crate::report;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::sim::budget::{
@@ -9,7 +9,7 @@ use crate::sim::budget::{
 };
 use crate::sim::curves::TABLE_TIMES;
 use crate::sim::SimConfig;
-use crate::site::synthetic::{SiteKind, SyntheticSpec};
+use crate::site::synthetic::SiteKind;
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
 use std::path::PathBuf;
@@ -23,17 +23,17 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Greedy trials per configuration (the paper: 100).
-    #[arg(long, default_value_t = DEMO_TRIALS)]
+    #[arg(long, default_value_t = demo::preset().trials)]
     pub trials: usize,
     /// Embedding dimension of the synthetic patches (384 ViT-S, 768 ViT-B).
-    #[arg(long, default_value_t = DEMO_DIM)]
+    #[arg(long, default_value_t = synthetic_defaults().dim)]
     pub dim: usize,
     /// Sites to run (default: the paper's two, sparse and uniform; also patchy, drift).
     #[arg(
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "sparse,uniform"
+        default_values_t = synthetic_defaults().kinds
     )]
     pub sites: Vec<SiteKind>,
     #[command(flatten)]
@@ -42,10 +42,10 @@ pub struct DemoArgs {
     #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// Cells per side of each site's grid (the paper's sites: 30 over 20 m).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = synthetic_defaults().grid)]
     pub grid: usize,
     /// Patches per side of each image (DINOv2 at 518 px: 37).
-    #[arg(long, default_value_t = 37)]
+    #[arg(long, default_value_t = synthetic_defaults().patch_side)]
     pub patch_side: usize,
     /// Skip the rendered-imagery site (the sparse site rendered as JPEGs, embedded by the
     /// bundled descriptor model through ONNX Runtime, then replayed).
@@ -130,10 +130,9 @@ impl DemoArgs {
             self.dim,
         )?;
         let mut sim = SimConfig::new(self.dim);
-        sim.seed = self.seed;
         check_trials(self.trials)?;
         sim.trials = self.trials;
-        sim.cache_bytes = cache_bytes(
+        let cache = cache_bytes(
             "--cache-mib",
             self.cache_mib.unwrap_or_else(default_cache_mib),
         )?;
@@ -145,22 +144,22 @@ impl DemoArgs {
             &sim.policies,
             self.trials,
         )?;
-        let sites = self
-            .sites
-            .iter()
-            .map(|&kind| SyntheticSpec {
-                seed: self.seed,
-                dim: self.dim,
-                grid: self.grid,
-                patch_side: self.patch_side,
-                ..SyntheticSpec::new(kind)
-            })
-            .collect();
+        let edits = demo::DemoEdits {
+            seed: self.seed,
+            trials: self.trials,
+            sites: self.sites.clone(),
+            dim: self.dim,
+            grid: self.grid,
+            patch_side: self.patch_side,
+            context: sim.survey.context,
+            stuck: sim.survey.stuck,
+            backend: self.backend,
+            imagery: !self.no_imagery,
+            cache_bytes: cache,
+        };
         Ok(DemoConfig {
             out: self.out.clone(),
-            sites,
-            sim,
-            imagery: !self.no_imagery,
+            spec: edits.apply(),
         })
     }
 }
@@ -178,13 +177,17 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     }
     let show = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let out = run_into_folder(&cfg, folder, engine.as_ref(), show)?;
-    if let Some(why) = out.imagery.get("skipped").and_then(|v| v.as_str()) {
+    for why in out
+        .sites
+        .iter()
+        .filter_map(|s| s.info.get("skipped").and_then(|v| v.as_str()))
+    {
         eprintln!("notice: skipping the rendered-imagery site: {why}");
     }
     for notice in out
         .runs
         .iter()
-        .filter_map(|r| r.short_sample_notice(cfg.sim.survey.context.k))
+        .filter_map(|r| r.short_sample_notice(args.survey.k))
     {
         eprintln!("{notice}");
     }
@@ -195,7 +198,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     println!(
         "engine: {}; trials: {}; wall time: {:.1} s; outputs in {}",
         out.engine,
-        cfg.sim.trials,
+        cfg.spec.trials,
         out.wall_s,
         cfg.out.display()
     );

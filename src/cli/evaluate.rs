@@ -93,7 +93,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
             time: args.time.clone(),
             partition: args.partition.clone(),
             max_parallel: args.max_parallel,
-            backend: args.backend.map(session::backend_flag),
+            backend: args.backend.map(|b| b.name().to_string()),
         };
         let scripts = exp.write_slurm(&binary, out, &opts, &mut notice)?;
         warn();

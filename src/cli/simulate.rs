@@ -122,14 +122,21 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(format!("{}: {}", site.name, args.species));
-    let run = simulate::run(&prepared, engine.as_ref(), &|n| bar.inc(n))?;
+    let (spec, flat) = simulate::run(&cfg, prepared, engine.as_ref(), &|n| bar.inc(n))?;
     bar.finish_and_clear();
-    if let Some(notice) = run.short_sample_notice(cfg.sim.survey.context.k) {
+    for notice in flat
+        .runs
+        .iter()
+        .filter_map(|r| r.short_sample_notice(cfg.sim.survey.context.k))
+    {
         eprintln!("{notice}");
     }
-    simulate::write_outputs(&cfg, &prepared, &run, &engine.describe(), start, folder)
+    simulate::write_outputs(&cfg, &spec, &flat, folder)
         .with_context(|| "writing the simulation's outputs")?;
-    println!("{}", report::table::reward_table(&run.curves, &TABLE_TIMES));
+    println!(
+        "{}",
+        report::table::reward_table(&flat.curves(), &TABLE_TIMES)
+    );
     println!(
         "engine: {}; trials: {}; wall time: {:.1} s; outputs in {}",
         engine.describe(),

@@ -9,6 +9,8 @@ pub mod demo;
 pub mod evaluate;
 pub mod online;
 pub mod outputs;
+pub mod runner;
 pub mod simulate;
 pub mod source;
+pub mod spec;
 pub mod summary;

@@ -14,13 +14,7 @@ use std::path::Path;
 /// Whether a run writes `name` directly in its output folder: `curves.csv`, `summary.json`,
 /// the figures, and demo's rendered site.
 pub fn is_run_output(name: &str) -> bool {
-    [
-        "curves.csv",
-        "summary.json",
-        "fixed_vs_running.png",
-        super::demo::IMAGERY_SITE,
-    ]
-    .contains(&name)
+    ["curves.csv", "summary.json", "fixed_vs_running.png"].contains(&name)
         || ["reward_", "heatmap_", "scatter_"]
             .iter()
             .any(|p| name.starts_with(p) && name.ends_with(".png"))

@@ -2,11 +2,15 @@
 //! camera's patches, its label raster the ground truth, and the outputs match the demo's.
 
 use super::clicks::read_clicks;
+use super::evaluate::run_unit;
 use super::outputs::{begin_folder, write_run_outputs};
-use super::source::{load_site, LoadedSite};
-use super::summary::{SiteSummary, SourceSummary, StoreSummary, Summary};
+use super::runner::{FlatRun, SiteRun};
+use super::source::{load_site, LoadedSite, LoadedSource};
+use super::spec::{sigma_decimal, ExperimentSpec, PolicySet, SiteSource, SiteSpec, Sweep};
+use super::summary::Summary;
+use crate::report::record::Unit;
 use crate::score::{ScoreEngine, ScoreParams};
-use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
+use crate::sim::SimConfig;
 use crate::util::atomic::write_atomic;
 use crate::util::folder::StagedFolder;
 use crate::Result;
@@ -109,22 +113,99 @@ pub fn begin_outputs(
     begin_folder("--out", &cfg.out, &inputs, &also, notice)
 }
 
-/// Runs every policy of `prepared` for its species.
+/// The run as a one-site, one-species experiment: the site directory, the species, the
+/// clicks file as its one initial image, and the flags as a sweep of one point.
+pub fn spec(cfg: &SimulateConfig, prepared: &Prepared) -> ExperimentSpec {
+    let sim = &prepared.sim;
+    let species = cfg.species.clone();
+    let mut clicks = std::collections::BTreeMap::new();
+    if let Some(path) = &cfg.exemplars {
+        clicks.insert(species.clone(), vec![path.clone()]);
+    }
+    ExperimentSpec {
+        name: "simulate".to_string(),
+        seed: sim.seed,
+        trials: sim.trials,
+        backend: Default::default(),
+        stuck: sim.survey.stuck,
+        policies: PolicySet::Listed {
+            written: sim.policies.iter().map(|p| p.id.to_string()).collect(),
+            policies: sim.policies.clone(),
+        },
+        initial_images: 1,
+        initial_image_policies: None,
+        sites: vec![SiteSpec {
+            name: prepared.loaded.site.name.clone(),
+            source: SiteSource::Dir {
+                dir: cfg.site.clone(),
+            },
+            species: Some(vec![species]),
+            clicks,
+            initial_cols: None,
+            sigma_target: None,
+            sigma_context: None,
+            line: 0,
+            species_lines: Vec::new(),
+        }],
+        sweep: Sweep {
+            sigma_target: vec![sigma_decimal(sim.thresholds.target)],
+            sigma_context: vec![sigma_decimal(sim.thresholds.context)],
+            tau: vec![sim.survey.context.tau],
+            k: vec![sim.survey.context.k],
+            capacity: vec![sim.survey.context.capacity],
+        },
+        planners: Default::default(),
+        path: cfg.site.join(crate::site::manifest::SITE_TOML),
+        cache_bytes: sim.cache_bytes,
+    }
+}
+
+/// Runs every policy of `prepared` for its species: its one unit, through the runner's
+/// unit path, on the site already loaded. Returns the spec it ran and the flat run.
 pub fn run(
-    prepared: &Prepared,
+    cfg: &SimulateConfig,
+    prepared: Prepared,
     engine: &dyn ScoreEngine,
     progress: &dyn Fn(u64),
-) -> Result<SpeciesRun> {
-    let site = &prepared.loaded.site;
-    let hard = hard_substrate_blocks(site, &prepared.sim)?;
-    run_species(
-        site,
-        prepared.species,
-        &hard,
-        engine,
-        &prepared.sim,
-        progress,
-    )
+) -> Result<(ExperimentSpec, FlatRun)> {
+    let start = Instant::now();
+    let spec = spec(cfg, &prepared);
+    let src = LoadedSource::from_dir(prepared.loaded, spec.seed)?;
+    let site_spec = &spec.sites[0];
+    let unit = Unit {
+        site: site_spec.name.clone(),
+        species: cfg.species.clone(),
+        init: 0,
+        sigma_target: spec.sweep.sigma_target[0],
+        sigma_context: spec.sweep.sigma_context[0],
+        tau: spec.sweep.tau[0],
+        k: spec.sweep.k[0],
+        capacity: spec.sweep.capacity[0],
+    };
+    let clicks = run_unit::unit_clicks(&spec, &src, site_spec, &unit)?;
+    let run = run_unit::run_unit(&spec, &src, &unit, clicks, engine, progress)?;
+    let mut info = src.info;
+    if let Some(map) = info.as_object_mut() {
+        map.insert(
+            "exemplars".into(),
+            cfg.exemplars
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .into(),
+        );
+    }
+    let flat = FlatRun {
+        runs: vec![run],
+        sites: vec![SiteRun {
+            name: site_spec.name.clone(),
+            sigma: [spec.sweep.sigma_target[0], spec.sweep.sigma_context[0]],
+            info,
+            files: src.files,
+        }],
+        wall_s: start.elapsed().as_secs_f64(),
+        engine: engine.describe(),
+    };
+    Ok((spec, flat))
 }
 
 /// Writes `curves.csv`, the figures and `summary.json` (last) into `folder`, and the
@@ -132,10 +213,8 @@ pub fn run(
 /// swaps the folder into place.
 pub fn write_outputs(
     cfg: &SimulateConfig,
-    prepared: &Prepared,
-    run: &SpeciesRun,
-    engine: &str,
-    started: Instant,
+    spec: &ExperimentSpec,
+    flat: &FlatRun,
     folder: StagedFolder,
 ) -> Result<()> {
     if let Some(path) = &cfg.trajectories {
@@ -144,49 +223,23 @@ pub fn write_outputs(
             std::fs::create_dir_all(parent)
                 .map_err(|e| crate::Error::io("create directory", parent, e))?;
         }
+        let paths: Vec<_> = flat
+            .runs
+            .iter()
+            .flat_map(|r| r.paths.iter().cloned())
+            .collect();
         write_atomic(
             &path,
-            crate::report::csv::trajectories_csv(&run.paths).as_bytes(),
+            crate::report::csv::trajectories_csv(&paths).as_bytes(),
         )?;
     }
-    let site = &prepared.loaded.site;
-    let dir = &prepared.loaded.dir;
-    let meta = prepared.loaded.store.meta();
-    let source = SourceSummary::Directory {
-        site: SiteSummary {
-            dir: cfg.site.display().to_string(),
-            name: site.name.clone(),
-            rows: site.grid.rows,
-            cols: site.grid.cols,
-            images: site.store.images(),
-        },
-        store: StoreSummary {
-            path: dir.store_path.display().to_string(),
-            model: meta.job.model.clone(),
-            model_sha256: meta.job.model_sha256.clone(),
-            size: meta.job.size,
-            patches_per_image: meta.patches(),
-            dim: meta.dim,
-        },
-        exemplars: cfg.exemplars.as_ref().map(|p| p.display().to_string()),
-    };
-    let runs = std::slice::from_ref(run);
     // The grids first: `summary.json`, written last by `write_run_outputs`, marks the end.
-    crate::report::grid::write_run_grids(folder.path(), runs)?;
+    crate::report::grid::write_run_grids(folder.path(), &flat.runs)?;
     write_run_outputs(
         folder.path(),
-        runs,
-        |_| prepared.loaded.thumbnail.as_ref(),
-        |fits| {
-            Summary::new(
-                &prepared.sim,
-                engine.to_string(),
-                started.elapsed().as_secs_f64(),
-                source,
-                runs,
-                fits,
-            )
-        },
+        &flat.runs,
+        |run| flat.thumbnail(run),
+        |fits| Summary::new(spec, flat, fits),
     )?;
     folder.commit()
 }

@@ -1,76 +1,42 @@
-//! One typed `summary.json` for every command that runs surveys: the configuration, where
-//! the site came from, and per site and species the clicks, counters, monotonicity fit and
-//! each curve at the table's times.
+//! Every `summary.json`, built here and nowhere else: the flat layout's (`demo`,
+//! `simulate`: the configuration, each site's identity, and per site and species the
+//! clicks, counters, monotonicity fit and each curve at the table's times) and
+//! `evaluate`'s merged report. [`FORMAT`] numbers the shape; a change to either shape
+//! goes through this module and raises it.
 
+use super::runner::FlatRun;
+use super::spec::ExperimentSpec;
 use crate::report::heatmap::Fit;
+use crate::report::record::UnitRecord;
 use crate::sim::clicks::ClickParams;
 use crate::sim::curves::{RewardCurve, TABLE_TIMES};
-use crate::sim::{RunStats, SimConfig, SpeciesRun};
+use crate::sim::{RunStats, SpeciesRun};
 use crate::survey::clicks::Clicks;
 use crate::survey::context::ContextParams;
 use crate::survey::policy::{SignalWeights, StuckRule};
 use std::collections::BTreeMap;
 
-/// `summary.json`.
+/// The shape of every `summary.json`: 2 since the flat and the merged summaries were built
+/// by one module, with each site's σ and identity under `sites`.
+pub const FORMAT: u32 = 2;
+
+/// The flat layout's `summary.json`.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
+    pub format: u32,
     pub reefscout: &'static str,
+    pub experiment: String,
     pub engine: String,
     pub wall_s: f64,
     pub seed: u64,
     pub trials: usize,
-    pub sigma: [f32; 2],
-    pub epsilon: f32,
     pub context: ContextParams,
     pub clicks: ClickParams,
     pub weights: SignalWeights,
     pub stuck: StuckRule,
-    /// What was run: the embedded default's sites, or one site directory.
-    #[serde(flatten)]
-    pub source: SourceSummary,
+    /// Every `[[site]]` in order: its σ and its source's identity, or why it was skipped.
+    pub sites: Vec<serde_json::Value>,
     pub runs: Vec<RunSummary>,
-}
-
-/// The source-specific part of a summary.
-#[derive(Debug, Clone, serde::Serialize)]
-#[serde(untagged)]
-pub enum SourceSummary {
-    /// The embedded default (`demo`).
-    Embedded {
-        dim: usize,
-        sites: Vec<String>,
-        grid: usize,
-        patches_per_image: usize,
-        /// What the rendered-imagery part did, or why it was skipped.
-        imagery: serde_json::Value,
-    },
-    /// One site directory (`simulate`).
-    Directory {
-        site: SiteSummary,
-        store: StoreSummary,
-        exemplars: Option<String>,
-    },
-}
-
-/// A site directory's identity.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct SiteSummary {
-    pub dir: String,
-    pub name: String,
-    pub rows: usize,
-    pub cols: usize,
-    pub images: usize,
-}
-
-/// An embedding store's identity.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct StoreSummary {
-    pub path: String,
-    pub model: String,
-    pub model_sha256: String,
-    pub size: usize,
-    pub patches_per_image: usize,
-    pub dim: usize,
 }
 
 /// One site and species.
@@ -141,33 +107,104 @@ impl RunSummary {
 }
 
 impl Summary {
-    /// The configuration part of a summary of `runs` (with their fits, in order).
-    pub fn new(
-        cfg: &SimConfig,
-        engine: String,
-        wall_s: f64,
-        source: SourceSummary,
-        runs: &[SpeciesRun],
-        fits: &[Option<Fit>],
-    ) -> Self {
+    /// The summary of a flat run of `spec`, with the figures' fits of its runs in order.
+    pub fn new(spec: &ExperimentSpec, run: &FlatRun, fits: &[Option<Fit>]) -> Self {
+        let sites = run
+            .sites
+            .iter()
+            .map(|s| {
+                let mut entry = serde_json::json!({"name": s.name, "sigma": s.sigma});
+                if let (Some(e), serde_json::Value::Object(info)) = (entry.as_object_mut(), &s.info)
+                {
+                    e.extend(info.clone());
+                }
+                entry
+            })
+            .collect();
         Self {
+            format: FORMAT,
             reefscout: env!("CARGO_PKG_VERSION"),
-            engine,
-            wall_s,
-            seed: cfg.seed,
-            trials: cfg.trials,
-            sigma: [cfg.thresholds.target, cfg.thresholds.context],
-            epsilon: cfg.epsilon,
-            context: cfg.survey.context,
-            clicks: cfg.clicks,
-            weights: cfg.survey.weights,
-            stuck: cfg.survey.stuck,
-            source,
-            runs: runs
+            experiment: spec.name.clone(),
+            engine: run.engine.clone(),
+            wall_s: run.wall_s,
+            seed: spec.seed,
+            trials: spec.trials,
+            context: ContextParams {
+                k: spec.sweep.k[0],
+                capacity: spec.sweep.capacity[0],
+                tau: spec.sweep.tau[0],
+            },
+            clicks: ClickParams::default(),
+            weights: SignalWeights::default(),
+            stuck: spec.stuck,
+            sites,
+            runs: run
+                .runs
                 .iter()
                 .zip(fits.iter().copied().chain(std::iter::repeat(None)))
                 .map(|(run, fit)| RunSummary::new(run, fit))
                 .collect(),
         }
     }
+}
+
+/// `evaluate`'s merged `summary.json`: the recorded experiment, every complete unit and
+/// what is missing, the findings and the counters summed over the units.
+pub fn merged(
+    spec: &ExperimentSpec,
+    records: &[UnitRecord],
+    missing: &[String],
+    findings: &impl serde::Serialize,
+) -> serde_json::Value {
+    let mut totals = serde_json::Map::new();
+    for r in records {
+        for (k, v) in &r.stats {
+            let sum = totals.get(k).and_then(|t| t.as_u64()).unwrap_or(0) + v.as_u64().unwrap_or(0);
+            totals.insert(k.clone(), sum.into());
+        }
+    }
+    let mut sites = serde_json::Map::new();
+    for r in records {
+        sites
+            .entry(r.unit.site.clone())
+            .or_insert_with(|| r.site_info.clone());
+    }
+    let units: Vec<serde_json::Value> = records
+        .iter()
+        .map(|r| {
+            let curves: Vec<serde_json::Value> = r
+                .curves
+                .iter()
+                .map(|c| {
+                    let at: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
+                        .iter()
+                        .map(|&t| {
+                            (format!("t{t}"), serde_json::json!({"mean_pct": c.mean_pct[t], "std_pct": c.std_pct[t]}))
+                        })
+                        .collect();
+                    serde_json::json!({"policy": c.policy, "context": c.context, "trials": c.trials, "at": at})
+                })
+                .collect();
+            serde_json::json!({
+                "id": r.id, "unit": r.unit, "wall_s": r.wall_s, "engine": r.engine,
+                "clicks": {"image": r.clicks_image, "patches": r.clicks_patches},
+                "stats": r.stats, "curves": curves,
+            })
+        })
+        .collect();
+    let engines: std::collections::BTreeSet<&str> =
+        records.iter().map(|r| r.engine.as_str()).collect();
+    serde_json::json!({
+        "format": FORMAT,
+        "reefscout": env!("CARGO_PKG_VERSION"),
+        "experiment": spec.canonical_value(),
+        "engine": engines,
+        "sites": sites,
+        "complete": records.len(),
+        "missing": missing,
+        "wall_s_units": records.iter().map(|r| r.wall_s).sum::<f64>(),
+        "stats": totals,
+        "findings": findings,
+        "units": units,
+    })
 }

@@ -5,7 +5,7 @@
 //! plot's style ([`super::plot`]), so a policy looks the same in every figure.
 
 use super::plot::{draw, draw_named, ensure_font, FONT_FAMILY};
-use crate::experiment::evaluate::state::UnitRecord;
+use super::record::UnitRecord;
 use crate::sim::curves::RewardCurve;
 use crate::survey::context::ContextMode;
 use crate::Error;

@@ -7,6 +7,7 @@ pub mod csv;
 pub mod grid;
 pub mod heatmap;
 pub mod plot;
+pub mod record;
 pub mod table;
 
 use std::path::Path;

@@ -22,6 +22,30 @@ pub enum BackendChoice {
     CpuF32,
 }
 
+impl BackendChoice {
+    pub const ALL: [BackendChoice; 4] = [
+        BackendChoice::Auto,
+        BackendChoice::Gpu,
+        BackendChoice::Cpu,
+        BackendChoice::CpuF32,
+    ];
+
+    /// The name `--backend` and the experiment file's `backend` take.
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendChoice::Auto => "auto",
+            BackendChoice::Gpu => "gpu",
+            BackendChoice::Cpu => "cpu",
+            BackendChoice::CpuF32 => "cpu-f32",
+        }
+    }
+
+    /// The choice named `name` (as [`Self::name`] spells it).
+    pub fn from_name(name: &str) -> Option<BackendChoice> {
+        Self::ALL.into_iter().find(|b| b.name() == name)
+    }
+}
+
 /// The fastest exact CPU engine and the one notice saying which it is: the AMX bf16 engine
 /// unless `REEFSCOUT_NO_AMX=1`, AMX is absent or oneDNN cannot load; else the fp32 one.
 pub fn make_cpu_engine() -> (Box<dyn ScoreEngine>, String) {

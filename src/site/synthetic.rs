@@ -55,6 +55,10 @@ impl SiteKind {
             SiteKind::Drift => "drift",
         }
     }
+    /// The kind named `name` (as [`Self::name`] spells it).
+    pub fn from_name(name: &str) -> Option<SiteKind> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
     /// Every embedded site.
     pub const ALL: [SiteKind; 4] = [
         SiteKind::Sparse,

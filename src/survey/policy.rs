@@ -92,6 +92,23 @@ pub enum StuckRule {
     NearestUnvisited,
 }
 
+impl StuckRule {
+    pub const ALL: [StuckRule; 2] = [StuckRule::RandomStep, StuckRule::NearestUnvisited];
+
+    /// The name `--stuck` and the experiment file's `stuck` take.
+    pub fn name(self) -> &'static str {
+        match self {
+            StuckRule::RandomStep => "random-step",
+            StuckRule::NearestUnvisited => "nearest-unvisited",
+        }
+    }
+
+    /// The rule named `name` (as [`Self::name`] spells it).
+    pub fn from_name(name: &str) -> Option<StuckRule> {
+        Self::ALL.into_iter().find(|r| r.name() == name)
+    }
+}
+
 /// The typed name of a policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct PolicyId {

@@ -152,11 +152,20 @@ fn demo_writes_summary_json_and_pngs() {
         serde_json::from_slice(&read(&out.join("summary.json"))).expect("summary.json parses");
     assert_eq!(json["seed"], 0);
     assert_eq!(json["trials"], TRIALS.parse::<u64>().unwrap());
-    assert_eq!(json["dim"], 16);
-    assert_eq!(json["sites"], serde_json::json!(["sparse"]));
+    assert_eq!(json["format"], 2);
+    let names: Vec<&str> = json["sites"]
+        .as_array()
+        .expect("sites is an array")
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["sparse", "rendered-sparse"]);
+    assert_eq!(json["sites"][0]["dim"], 16);
+    assert_eq!(json["sites"][0]["sigma"], serde_json::json!([0.3, 0.1]));
+    assert_eq!(json["sites"][1]["sigma"], serde_json::json!([0.5, 0.5]));
     let runs = json["runs"].as_array().expect("runs is an array");
     // The sparse site, then (where ONNX Runtime is found) the rendered-imagery site.
-    let imagery = json["imagery"]["skipped"].is_null();
+    let imagery = json["sites"][1]["skipped"].is_null();
     if !imagery {
         assert!(std::env::var_os("CI").is_none(), "imagery skipped under CI");
     }
@@ -192,8 +201,8 @@ fn demo_writes_summary_json_and_pngs() {
         assert_eq!(fit["n"], cells, "{site} {species}: one point per cell");
     }
     if imagery {
-        assert_eq!(json["imagery"]["dim"], 48);
-        assert_eq!(json["imagery"]["patches_per_image"], 18 * 18);
+        assert_eq!(json["sites"][1]["dim"], 48);
+        assert_eq!(json["sites"][1]["patches_per_image"], 18 * 18);
         // The rendered site's heatmaps carry its orthomosaic: four panels, not three.
         let h = image::open(out.join("heatmap_rendered-sparse_gorgonia.png")).unwrap();
         let s = image::open(out.join("heatmap_sparse_gorgonia.png")).unwrap();
@@ -290,4 +299,78 @@ fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
         stderr.lines().all(|l| l.starts_with("notice: ")),
         "{stderr}"
     );
+}
+
+/// The rows of a `curves.csv` or `results.csv` as the demo's columns (site, species,
+/// policy, context, time, mean, std, trials), sorted.
+fn curve_rows(csv: &str, columns: &[&str]) -> Vec<Vec<String>> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at: Vec<usize> = columns
+        .iter()
+        .map(|c| {
+            header
+                .iter()
+                .position(|h| h == c)
+                .unwrap_or_else(|| panic!("no {c}"))
+        })
+        .collect();
+    let mut rows: Vec<Vec<String>> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            at.iter().map(|&i| f[i].to_string()).collect()
+        })
+        .collect();
+    rows.sort();
+    rows
+}
+
+#[test]
+fn evaluate_on_the_demo_preset_gives_the_demos_curves() {
+    let (_, out, _) = seed0();
+    let demo_csv = String::from_utf8(read(&out.join("curves.csv"))).unwrap();
+    // experiments/demo.toml with the test demo's flags written into it.
+    let mut text = include_str!("../../experiments/demo.toml").to_string();
+    for (from, to) in [
+        ("trials = 15", "trials = 2"),
+        (
+            "[[site]]\nname = \"uniform\"\nsynthetic = \"uniform\"\ndim = 384\n\n",
+            "",
+        ),
+        ("dim = 384", "dim = 16\ngrid = 12\npatch_side = 25"),
+    ] {
+        assert!(text.contains(from), "experiments/demo.toml lacks {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let dir = tempdir();
+    let exp = dir.path().join("demo.toml");
+    std::fs::write(&exp, &text).unwrap();
+    let skipped = !demo_csv.contains("rendered-sparse");
+    if skipped {
+        // The demo skipped its rendered site (no ONNX Runtime): so must the comparison.
+        assert!(std::env::var_os("CI").is_none(), "imagery skipped under CI");
+        let at = text.find("[[site]]\nname = \"rendered-sparse\"").unwrap();
+        text.truncate(at);
+        std::fs::write(&exp, &text).unwrap();
+    }
+    let eval = dir.path().join("eval");
+    let o = reefscout(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        eval.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = std::fs::read_to_string(eval.join("results.csv")).unwrap();
+    let want = curve_rows(&demo_csv, &HEADER.split(',').collect::<Vec<_>>());
+    let got = curve_rows(
+        &results,
+        &[
+            "site", "species", "policy", "context", "time_pct", "mean_pct", "std_pct", "trials",
+        ],
+    );
+    assert_eq!(got.len(), want.len());
+    assert!(got == want, "evaluate's curves differ from the demo's");
 }

@@ -10,7 +10,7 @@ mod slurm;
 use crate::common::{reefscout, tempdir};
 use std::path::{Path, PathBuf};
 
-const HEADER: &str = "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials";
+const HEADER: &str = "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials,lookahead_horizon,lookahead_flat,lookahead_length_scale,gp_ucb_length_scale,gp_ucb_noise,gp_ucb_beta";
 
 /// A small experiment: one sparse site, 3 species, 2 initial images, τ ∈ {5, 25}: 12 units.
 pub(crate) const TINY: &str = r#"name = "tiny"
@@ -116,6 +116,7 @@ fn whole_run_writes_results_summary_figures_and_report() {
     assert!(md.contains("**holds**") || md.contains("**fails**"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["format"], 2);
     assert_eq!(summary["complete"], 12);
     assert!(summary["stats"]["pairs_scored"].as_u64().unwrap() > 0);
     assert!(summary["units"][0]["curves"][0]["at"]["t40"]["mean_pct"].is_number());
@@ -498,4 +499,116 @@ fn initial_image_policies_narrow_the_later_initial_images_only() {
     let mut sorted = trials.clone();
     sorted.sort();
     assert_eq!(sorted, vec![4, 6], "{plan}");
+}
+
+#[test]
+fn a_sites_own_sigma_replaces_the_sweeps_and_equal_units_run_once() {
+    let base = "name = \"own-sigma\"\ntrials = 1\npolicies = [\"target:fixed\"]\n\n[sweep]\nsigma_target = [0.3, 0.4]\n\n[[site]]\nname = \"a\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
+    let own = format!("{base}sigma_target = 0.5\nsigma_context = 0.45\n");
+    let dir = tempdir();
+    let exp = write_exp(dir.path(), &format!("{own}\n[[site]]\nname = \"b\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n"));
+    let plan = ok(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+        "--plan",
+        "--json",
+    ]);
+    let plan: serde_json::Value = serde_json::from_str(&plan).unwrap();
+    let mut ids: Vec<&str> = plan["plan"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["id"].as_str().unwrap())
+        .collect();
+    ids.sort();
+    // Site a: its own σ replaces both sweep points, so the two collapse into one unit;
+    // site b sweeps σ_target as the file says.
+    assert_eq!(
+        ids,
+        [
+            "a-gorgonia-i0-st0.5-sc0.45-tau5-k25-m200",
+            "b-gorgonia-i0-st0.3-sc0.1-tau5-k25-m200",
+            "b-gorgonia-i0-st0.4-sc0.1-tau5-k25-m200",
+        ]
+    );
+    let out = dir.path().join("out");
+    evaluate_ok(&exp, &out, &[]);
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .any(|l| l.starts_with("a,gorgonia,0,0.5,0.45,5,25,200,")),
+        "{csv:.300}"
+    );
+    for (value, needle) in [
+        ("1.5", "lies outside [0, 1]"),
+        ("-0.1", "lies outside [0, 1]"),
+    ] {
+        let err = refused(&format!("{base}sigma_context = {value}\n"), None);
+        for n in ["line 15", "site.sigma_context", needle] {
+            assert!(err.contains(n), "{value}: {err:?} lacks {n:?}");
+        }
+    }
+}
+
+#[test]
+fn planner_parameters_are_set_in_the_file_and_land_in_results_columns() {
+    let base = "name = \"planners\"\ntrials = 2\npolicies = [\"lookahead:target:fixed\", \"gp-ucb:target:fixed\", \"target:fixed\"]\n\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
+    let run = |extra: &str| {
+        let dir = tempdir();
+        let exp = write_exp(dir.path(), &format!("{base}{extra}"));
+        let out = dir.path().join("out");
+        evaluate_ok(&exp, &out, &[]);
+        std::fs::read_to_string(out.join("results.csv")).unwrap()
+    };
+    let field = |csv: &str, policy: &str, col: &str| -> String {
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let (p, c) = (
+            header.iter().position(|h| *h == "policy").unwrap(),
+            header.iter().position(|h| *h == col).unwrap(),
+        );
+        let row: Vec<&str> = lines
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .find(|f| f[p] == policy)
+            .unwrap();
+        row[c].to_string()
+    };
+    let default = run("");
+    assert_eq!(
+        field(&default, "lookahead:target", "lookahead_horizon"),
+        "4"
+    );
+    assert_eq!(field(&default, "gp-ucb:target", "gp_ucb_beta"), "2");
+    // Empty where the planner takes none, so the header is the same for every experiment.
+    assert_eq!(field(&default, "target", "lookahead_horizon"), "");
+    assert_eq!(field(&default, "lookahead:target", "gp_ucb_beta"), "");
+    let set =
+        run("\n[planners.lookahead]\nhorizon = 2\nflat = 0.5\n\n[planners.gp-ucb]\nbeta = 0.5\n");
+    assert_eq!(field(&set, "lookahead:target", "lookahead_horizon"), "2");
+    assert_eq!(field(&set, "lookahead:target", "lookahead_flat"), "0.5");
+    assert_eq!(field(&set, "gp-ucb:target", "gp_ucb_beta"), "0.5");
+    assert_eq!(default.lines().next(), set.lines().next());
+    let curve = |csv: &str, policy: &str| -> Vec<String> {
+        csv.lines()
+            .filter(|l| l.split(',').nth(8) == Some(policy))
+            .map(|l| l.split(',').nth(11).unwrap().to_string())
+            .collect()
+    };
+    // The parameters reach the planners: the greedy curve is the same, the others move.
+    assert_eq!(curve(&default, "target"), curve(&set, "target"));
+    assert_ne!(
+        curve(&default, "gp-ucb:target"),
+        curve(&set, "gp-ucb:target")
+    );
+    let err = refused(
+        &format!("{base}\n[planners.lookahead]\nhorizon = 9\n"),
+        None,
+    );
+    for n in ["planners.lookahead", "horizon", "1..=6"] {
+        assert!(err.contains(n), "{err:?} lacks {n:?}");
+    }
+    let err = refused(&format!("{base}\n[planners.gp-ucb]\nkappa = 1\n"), None);
+    assert!(err.contains("kappa"), "{err:?}");
 }

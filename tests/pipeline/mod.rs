@@ -135,8 +135,9 @@ fn rendered_site_synth_embed_simulate_target_ec_beats_the_lawnmower() {
         assert!(heatmap.width() > 4 * 300, "width {}", heatmap.width());
         let summary: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-        assert_eq!(summary["store"]["dim"], 48);
-        assert_eq!(summary["store"]["patches_per_image"], 18 * 18);
+        assert_eq!(summary["format"], 2);
+        assert_eq!(summary["sites"][0]["dim"], 48);
+        assert_eq!(summary["sites"][0]["patches_per_image"], 18 * 18);
         assert!(summary["runs"][0]["monotonicity"]["slope"].is_number());
     }
 }

@@ -6,7 +6,7 @@
 use proptest::prelude::*;
 use reefscout::embed::onnx::slice_patch_tokens;
 use reefscout::experiment::clicks::parse_clicks;
-use reefscout::experiment::evaluate::spec::ExperimentSpec;
+use reefscout::experiment::spec::ExperimentSpec;
 use reefscout::report::csv::{curves_csv, HEADER};
 use reefscout::sim::curves::{RewardCurve, TIME_POINTS};
 use reefscout::site::manifest::{decode_labels, parse_cameras, parse_manifest};

@@ -2,9 +2,9 @@
 //! page a researcher reads, with the tables at t = 25, 40, 50 and 100, the figures and each
 //! finding marked holds or fails with its numbers.
 
-use super::merge::TABLE_TIMES;
-use super::spec::ExperimentSpec;
-use super::state::{CurveRecord, UnitRecord};
+use crate::experiment::spec::ExperimentSpec;
+use crate::report::record::{CurveRecord, UnitRecord};
+use crate::sim::curves::TABLE_TIMES;
 use std::fmt::Write;
 
 /// The time at which the paper states its headline comparison.

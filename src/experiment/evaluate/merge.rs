@@ -3,20 +3,26 @@
 //! `report.md`, saying which units are missing. The report's files are written into a
 //! hidden folder and published as one set, so a kill leaves the old report or the new one.
 
-use super::state::{self, UnitRecord};
-use super::units::Unit;
+use super::state;
 use super::{findings, units};
+use crate::experiment::spec::Planners;
+use crate::report::record::{Unit, UnitRecord};
 use crate::sim::curves::TIME_POINTS;
 use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use std::path::Path;
 
-/// The header of `results.csv`, without the newline.
+/// The original columns of `results.csv`. The file grows only at its end: later columns
+/// follow these, are always present, and are empty where they do not apply.
 pub const HEADER: &str =
     "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials";
 
-/// The times the tables and `summary.json` report.
-pub const TABLE_TIMES: [usize; 4] = [25, 40, 50, 100];
+/// Every column of `results.csv`, in order: [`HEADER`], then the planners' parameters.
+pub fn columns() -> Vec<&'static str> {
+    let mut all: Vec<&str> = HEADER.split(',').collect();
+    all.extend(Planners::COLUMNS);
+    all
+}
 
 /// Sorts records into the order of `results.csv`.
 pub fn sort_records(records: &mut [UnitRecord]) {
@@ -25,17 +31,20 @@ pub fn sort_records(records: &mut [UnitRecord]) {
 
 /// `results.csv` of `records`: 101 rows per curve, units in [`Unit::cmp_key`] order and
 /// curves by (policy, context).
-pub fn results_csv(records: &[UnitRecord]) -> String {
+pub fn results_csv(records: &[UnitRecord], planners: &Planners) -> String {
     let mut sorted = records.to_vec();
     sort_records(&mut sorted);
     use crate::report::csv::{finish, record, writer};
     let mut w = writer(64 + sorted.len() * TIME_POINTS * 96);
-    record(&mut w, &HEADER.split(',').collect::<Vec<_>>());
+    record(&mut w, &columns());
     for r in &sorted {
         let u = &r.unit;
         let mut curves = r.curves.clone();
         curves.sort_by(|a, b| (&a.policy, &a.context).cmp(&(&b.policy, &b.context)));
         for c in &curves {
+            let planner = crate::survey::policy::PolicyId::from_columns(&c.policy, &c.context)
+                .map_or("", |id| id.planner);
+            let params = planners.row(planner);
             for t in 0..TIME_POINTS.min(c.mean_pct.len()) {
                 let fields = [
                     u.site.clone(),
@@ -53,10 +62,8 @@ pub fn results_csv(records: &[UnitRecord]) -> String {
                     format!("{:.4}", c.std_pct[t]),
                     c.trials.to_string(),
                 ];
-                record(
-                    &mut w,
-                    &fields.iter().map(String::as_str).collect::<Vec<_>>(),
-                );
+                let row: Vec<&str> = fields.iter().chain(&params).map(String::as_str).collect();
+                record(&mut w, &row);
             }
         }
     }
@@ -117,15 +124,18 @@ pub fn report(out: &Path) -> Result<ReportOutcome> {
 
 /// Writes the report's files into `dir`.
 fn write_report(
-    spec: &super::spec::ExperimentSpec,
+    spec: &crate::experiment::spec::ExperimentSpec,
     records: &[UnitRecord],
     missing: &[String],
     out: &Path,
 ) -> Result<()> {
-    write_atomic(&out.join("results.csv"), results_csv(records).as_bytes())?;
+    write_atomic(
+        &out.join("results.csv"),
+        results_csv(records, &spec.planners).as_bytes(),
+    )?;
     let figures = crate::report::grid::write_evaluation_figures(out, records)?;
     let found = findings::check(records);
-    let summary = summary_json(spec, records, missing, &found);
+    let summary = crate::experiment::summary::merged(spec, records, missing, &found);
     write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary)
@@ -134,62 +144,4 @@ fn write_report(
     )?;
     let md = findings::report_md(spec, records, missing, &found, &figures);
     write_atomic(&out.join("report.md"), md.as_bytes())
-}
-
-fn summary_json(
-    spec: &super::spec::ExperimentSpec,
-    records: &[UnitRecord],
-    missing: &[String],
-    found: &[findings::Finding],
-) -> serde_json::Value {
-    let mut totals = serde_json::Map::new();
-    for r in records {
-        for (k, v) in &r.stats {
-            let sum = totals.get(k).and_then(|t| t.as_u64()).unwrap_or(0) + v.as_u64().unwrap_or(0);
-            totals.insert(k.clone(), sum.into());
-        }
-    }
-    let mut sites = serde_json::Map::new();
-    for r in records {
-        sites
-            .entry(r.unit.site.clone())
-            .or_insert_with(|| r.site_info.clone());
-    }
-    let units: Vec<serde_json::Value> = records
-        .iter()
-        .map(|r| {
-            let curves: Vec<serde_json::Value> = r
-                .curves
-                .iter()
-                .map(|c| {
-                    let at: serde_json::Map<String, serde_json::Value> = TABLE_TIMES
-                        .iter()
-                        .map(|&t| {
-                            (format!("t{t}"), serde_json::json!({"mean_pct": c.mean_pct[t], "std_pct": c.std_pct[t]}))
-                        })
-                        .collect();
-                    serde_json::json!({"policy": c.policy, "context": c.context, "trials": c.trials, "at": at})
-                })
-                .collect();
-            serde_json::json!({
-                "id": r.id, "unit": r.unit, "wall_s": r.wall_s, "engine": r.engine,
-                "clicks": {"image": r.clicks_image, "patches": r.clicks_patches},
-                "stats": r.stats, "curves": curves,
-            })
-        })
-        .collect();
-    let engines: std::collections::BTreeSet<&str> =
-        records.iter().map(|r| r.engine.as_str()).collect();
-    serde_json::json!({
-        "reefscout": env!("CARGO_PKG_VERSION"),
-        "experiment": spec,
-        "engine": engines,
-        "sites": sites,
-        "complete": records.len(),
-        "missing": missing,
-        "wall_s_units": records.iter().map(|r| r.wall_s).sum::<f64>(),
-        "stats": totals,
-        "findings": found,
-        "units": units,
-    })
 }

@@ -11,17 +11,16 @@ pub mod run_unit;
 pub mod session;
 pub mod shard;
 pub mod slurm;
-pub mod spec;
 pub mod state;
 pub mod units;
 
+use crate::experiment::spec::ExperimentSpec;
+use crate::report::record::{Unit, UnitRecord};
 use crate::score::ScoreEngine;
 use crate::Result;
 use shard::Shard;
-use spec::ExperimentSpec;
 use std::path::Path;
 use std::time::Instant;
-use units::Unit;
 
 /// What one `evaluate` run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -84,14 +83,14 @@ pub fn run(
             let run = run_unit::run_unit(spec, &src, unit, clicks, engine, &|n| {
                 progress(Progress::Steps(n))
             })?;
-            let record = state::UnitRecord::new(
+            let record = UnitRecord::new(
                 unit,
                 &run,
                 start.elapsed().as_secs_f64(),
                 engine.describe(),
                 src.info.clone(),
             );
-            let csv = merge::results_csv(std::slice::from_ref(&record));
+            let csv = merge::results_csv(std::slice::from_ref(&record), &spec.planners);
             state::write_unit(out, shard, &record, &csv)?;
             outcome.computed += 1;
             progress(Progress::UnitDone);
@@ -128,12 +127,8 @@ pub fn unit_steps(spec: &ExperimentSpec, unit: &Unit) -> u64 {
     spec.sites
         .iter()
         .find(|s| s.name == unit.site)
-        .and_then(|s| match &s.source {
-            spec::SiteSource::Synthetic { grid, .. } => Some((grid * grid) as u64),
-            spec::SiteSource::Dir { dir } => crate::site::manifest::read_manifest(dir)
-                .ok()
-                .map(|m| m.grid.cells() as u64),
-        })
+        .and_then(|s| s.source.cells().ok())
+        .map(|cells| cells as u64)
         .unwrap_or(0)
 }
 
@@ -156,7 +151,7 @@ pub fn plan(spec: &ExperimentSpec, out: &Path) -> Result<Vec<PlanEntry>> {
             Ok(PlanEntry {
                 id: u.id(),
                 done: state::is_complete(out, &u),
-                trials: spec.trials * spec.policy_specs_for(u.init)?.len(),
+                trials: spec.trials * spec.policies_for(u.init).len(),
                 unit: u,
             })
         })

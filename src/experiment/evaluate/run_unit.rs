@@ -3,97 +3,23 @@
 //! from the simulator passes through this file, so it can be re-pointed at the experiment
 //! layer in one place.
 
-use super::spec::{ExperimentSpec, SiteSource, SiteSpec};
-use super::units::Unit;
+use crate::experiment::source::{LoadedSource, RenderInto};
+use crate::experiment::spec::{ExperimentSpec, SiteSpec};
+use crate::report::record::Unit;
 use crate::score::{ScoreEngine, ScoreParams};
 use crate::sim::clicks::{simulate_clicks_among, ClickParams};
-use crate::sim::{hard_substrate_blocks, run_species, SimConfig, SpeciesRun};
-use crate::site::synthetic::{generate, SiteKind, SyntheticSpec};
+use crate::sim::{run_species, SimConfig, SpeciesRun};
 use crate::site::Site;
 use crate::survey::clicks::Clicks;
 use crate::survey::context::ContextParams;
 use crate::survey::scorer::Thresholds;
-use crate::util::hash::file_sha256;
 use crate::util::seeds::Key;
 use crate::{Error, Result};
 
-/// A site loaded for its units: the site, its hard-substrate counts and what identifies it.
-pub struct LoadedSource {
-    pub site: Site,
-    pub hard: Vec<u32>,
-    /// The site directory and its store's image size and patch size, for clicks files
-    /// (directory sites only).
-    pub dir: Option<DirSite>,
-    /// The model and store identity, for `summary.json`.
-    pub info: serde_json::Value,
-    /// Warnings about the site's data that do not stop it (zero vectors in the store).
-    pub warnings: Vec<String>,
-}
-
-/// What a clicks file is read against.
-pub struct DirSite {
-    pub dir: crate::site::manifest::SiteDir,
-    pub size: u32,
-    pub patch: u32,
-    /// Kept open: the store the site's patches come from.
-    _store: crate::store::file::StoreFile,
-}
-
-/// Loads one `[[site]]`. The site keeps the name its source gives it (a synthetic kind's
-/// name, or `site.toml`'s), so its random streams are those of `demo` and `simulate`.
+/// Loads one `[[site]]` through [`SiteSource::load`](crate::experiment::spec::SiteSource),
+/// a rendered site into a scratch folder.
 pub fn load_source(spec: &ExperimentSpec, site: &SiteSpec) -> Result<LoadedSource> {
-    let mut warnings = Vec::new();
-    let (site_data, dir, info) = match &site.source {
-        SiteSource::Synthetic {
-            kind,
-            seed,
-            dim,
-            grid,
-            patch_side,
-        } => {
-            let kind = <SiteKind as clap::ValueEnum>::from_str(kind, false)
-                .map_err(|e| Error::config("site.synthetic", kind, e))?;
-            let s = generate(&SyntheticSpec {
-                seed: *seed,
-                dim: *dim,
-                grid: *grid,
-                patch_side: *patch_side,
-                ..SyntheticSpec::new(kind)
-            })?;
-            let info = serde_json::json!({"synthetic": kind.name(), "seed": seed, "dim": dim,
-                "grid": grid, "patch_side": patch_side});
-            (s, None, info)
-        }
-        SiteSource::Dir { dir } => {
-            let loaded = crate::experiment::source::load_site(dir)?;
-            warnings.extend(loaded.zero_vectors_warning());
-            let (s, site_dir, store) = (loaded.site, loaded.dir, loaded.store);
-            let meta = store.meta();
-            let info = serde_json::json!({
-                "dir": dir.display().to_string(),
-                "store": site_dir.store_path.display().to_string(),
-                "store_sha256": file_sha256(&site_dir.store_path)?,
-                "model": meta.job.model,
-                "model_sha256": meta.job.model_sha256,
-                "dim": meta.dim,
-            });
-            let parts = DirSite {
-                size: meta.job.size as u32,
-                patch: meta.job.patch_size as u32,
-                dir: site_dir,
-                _store: store,
-            };
-            (s, Some(parts), info)
-        }
-    };
-    let hard = hard_substrate_blocks(&site_data, &base_config(spec, &site_data))?;
-    Ok(LoadedSource {
-        site: site_data,
-        hard,
-        dir,
-        info,
-        warnings,
-    })
+    site.source.load(&site.name, spec.seed, RenderInto::Scratch)
 }
 
 /// The simulator's configuration shared by every unit of the experiment at `site`.
@@ -119,15 +45,11 @@ pub fn initial_clicks(
     let name = &site.species[species];
     if let Some(files) = site_spec.clicks.get(name) {
         let loaded = src
-            .dir
+            .files
             .as_ref()
             .expect("clicks files belong to site directories");
-        return crate::experiment::clicks::read_clicks(
-            &files[init],
-            &loaded.dir,
-            loaded.size,
-            loaded.patch,
-        );
+        let (size, patch) = loaded.clicks_geometry();
+        return crate::experiment::clicks::read_clicks(&files[init], &loaded.dir, size, patch);
     }
     let key = Key::new(spec.seed, &site.name, name);
     let params = ClickParams::default();
@@ -212,7 +134,7 @@ pub fn run_unit(
     let site = &src.site;
     let species = site.species_index(&unit.species)?;
     let mut cfg = base_config(spec, site);
-    cfg.policies = spec.policy_specs_for(unit.init)?;
+    cfg.policies = spec.policies_for(unit.init);
     cfg.thresholds = Thresholds::from_slice(
         "sweep sigma",
         &[unit.sigma_target as f32, unit.sigma_context as f32],
@@ -223,6 +145,7 @@ pub fn run_unit(
         capacity: unit.capacity,
         tau: unit.tau,
     };
+    cfg.survey.stuck = spec.stuck;
     cfg.given_clicks = Some(clicks);
     let mut run = run_species(site, species, &src.hard, engine, &cfg, progress)?;
     run.site = unit.site.clone();

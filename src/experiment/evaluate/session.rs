@@ -5,8 +5,8 @@
 
 use super::shard::Shard;
 use super::slurm::{self, SlurmOptions, SlurmScripts};
-use super::spec::{ExperimentSpec, SiteSource};
 use super::{state, unit_steps, units};
+use crate::experiment::spec::{ExperimentSpec, SiteSource};
 use crate::score::backend::BackendChoice;
 use crate::site::manifest::read_manifest;
 use crate::store::file::StoreFile;
@@ -64,6 +64,10 @@ impl Experiment {
                     )?;
                     (synthetic_grid(*grid), patch_side * patch_side)
                 }
+                SiteSource::Rendered { grid, image_px, .. } => {
+                    let side = *image_px / crate::embed::preprocess::PATCH_SIZE as usize;
+                    (synthetic_grid(*grid), side * side)
+                }
                 SiteSource::Dir { dir } => {
                     // The manifest and the store's header: the site is loaded when it runs.
                     let m = read_manifest(dir)?;
@@ -75,7 +79,7 @@ impl Experiment {
                 check_trials_fit(
                     &format!("{file}: trials = {} on site {}", spec.trials, site.name),
                     &grid,
-                    &spec.policy_specs_for(init)?,
+                    &spec.policies_for(init),
                     spec.trials,
                 )?;
             }
@@ -91,8 +95,7 @@ impl Experiment {
     pub fn backend(&self, flag: Option<BackendChoice>) -> Result<BackendChoice> {
         match flag {
             Some(b) => Ok(b),
-            None => <BackendChoice as clap::ValueEnum>::from_str(&self.spec.backend, true)
-                .map_err(|e| Error::config("backend", &self.spec.backend, e)),
+            None => Ok(self.spec.backend),
         }
     }
 
@@ -145,11 +148,4 @@ pub fn resolve_shard(flag: Option<&str>) -> Result<Option<Shard>> {
         Some(s) => Shard::parse(s).map(Some),
         None => Shard::from_env(|k| std::env::var(k).ok()),
     }
-}
-
-/// The name `--backend` takes for `choice`, to pass it on to array tasks.
-pub fn backend_flag(choice: BackendChoice) -> String {
-    clap::ValueEnum::to_possible_value(&choice)
-        .map(|v| v.get_name().to_string())
-        .unwrap_or_default()
 }

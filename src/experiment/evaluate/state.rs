@@ -13,10 +13,8 @@
 //! own shard (excluded by its shard lock), never a live sibling's.
 
 use super::shard::Shard;
-use super::spec::ExperimentSpec;
-use super::units::Unit;
-use crate::sim::curves::RewardCurve;
-use crate::sim::SpeciesRun;
+use crate::experiment::spec::ExperimentSpec;
+use crate::report::record::{Unit, UnitRecord};
 use crate::util::atomic::write_atomic;
 use crate::util::lock::{LockMode, OutputLock};
 use crate::{Error, Result};
@@ -58,7 +56,7 @@ pub const REPORT_SET: &str = "report";
 pub fn inputs(spec: &ExperimentSpec) -> Vec<&Path> {
     let mut v = vec![spec.path.as_path()];
     for site in &spec.sites {
-        if let super::spec::SiteSource::Dir { dir } = &site.source {
+        if let crate::experiment::spec::SiteSource::Dir { dir } = &site.source {
             v.push(dir);
         }
         v.extend(site.clicks.values().flatten().map(PathBuf::as_path));
@@ -242,108 +240,6 @@ pub fn unit_dir(out: &Path, unit: &Unit) -> PathBuf {
 /// Whether a unit is complete in `out`.
 pub fn is_complete(out: &Path, unit: &Unit) -> bool {
     unit_dir(out, unit).join(UNIT_JSON).is_file()
-}
-
-/// One curve as a unit records it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CurveRecord {
-    pub policy: String,
-    pub context: String,
-    pub mean_pct: Vec<f64>,
-    pub std_pct: Vec<f64>,
-    pub trials: usize,
-}
-
-/// Everything a complete unit recorded.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct UnitRecord {
-    pub id: String,
-    pub unit: Unit,
-    /// The initial image (index in the site's camera order) and its clicked patches.
-    pub clicks_image: usize,
-    pub clicks_patches: Vec<usize>,
-    pub context_sample: Vec<u32>,
-    pub curves: Vec<CurveRecord>,
-    /// The simulator's counters (`RunStats`).
-    pub stats: serde_json::Map<String, serde_json::Value>,
-    /// The per-cell maps of the Fixed buffer, for the heatmaps and the scatter.
-    pub maps: crate::sim::CellMaps,
-    pub wall_s: f64,
-    pub engine: String,
-    /// The site's source: synthetic parameters, or the store and model hashes.
-    pub site_info: serde_json::Value,
-}
-
-impl UnitRecord {
-    pub fn new(
-        unit: &Unit,
-        run: &SpeciesRun,
-        wall_s: f64,
-        engine: String,
-        site_info: serde_json::Value,
-    ) -> Self {
-        let stats = match serde_json::to_value(&run.stats).expect("JSON of counters") {
-            serde_json::Value::Object(m) => m,
-            _ => Default::default(),
-        };
-        UnitRecord {
-            id: unit.id(),
-            unit: unit.clone(),
-            clicks_image: run.clicks.image,
-            clicks_patches: run.clicks.patches.clone(),
-            context_sample: run.context_sample.clone(),
-            curves: run
-                .curves
-                .iter()
-                .map(|c| CurveRecord {
-                    policy: c.policy.policy_name(),
-                    context: c.policy.context_name().to_string(),
-                    mean_pct: c.mean_pct.clone(),
-                    std_pct: c.std_pct.clone(),
-                    trials: c.trials,
-                })
-                .collect(),
-            stats,
-            maps: run.maps.clone(),
-            wall_s,
-            engine,
-            site_info,
-        }
-    }
-
-    /// The unit's curves as the simulator's type.
-    pub fn reward_curves(&self) -> Result<Vec<RewardCurve>> {
-        self.curves
-            .iter()
-            .map(|c| {
-                Ok(RewardCurve {
-                    site: self.unit.site.clone(),
-                    species: self.unit.species.clone(),
-                    policy: crate::survey::policy::PolicyId::from_columns(&c.policy, &c.context)?,
-                    mean_pct: c.mean_pct.clone(),
-                    std_pct: c.std_pct.clone(),
-                    trials: c.trials,
-                })
-            })
-            .collect()
-    }
-
-    /// The unit as a `SpeciesRun`, for the per-cell figures.
-    pub fn species_run(&self) -> Result<SpeciesRun> {
-        Ok(SpeciesRun {
-            site: self.unit.site.clone(),
-            species: self.unit.species.clone(),
-            clicks: crate::survey::clicks::Clicks {
-                image: self.clicks_image,
-                patches: self.clicks_patches.clone(),
-            },
-            context_sample: self.context_sample.clone(),
-            curves: self.reward_curves()?,
-            stats: Default::default(),
-            maps: self.maps.clone(),
-            paths: Vec::new(),
-        })
-    }
 }
 
 static TEMP: AtomicU64 = AtomicU64::new(0);
