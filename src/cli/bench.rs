@@ -3,24 +3,35 @@
 //! the one table the criterion benches use too, optionally beside a numpy baseline measured
 //! in the same run.
 
+use super::args::list_text;
 use crate::score::backend::{make_engine, BackendChoice};
-use crate::score::bench::{bench_engine, numpy_baseline, select_shapes, Baseline, BenchRecord};
+use crate::score::bench::{
+    bench_engine, numpy_baseline, select_shapes, Baseline, BenchRecord, DEFAULT_BACKENDS,
+    DEFAULT_REPS,
+};
 use crate::score::ScoreEngine;
 use crate::util::atomic::write_atomic;
 use crate::Error;
 use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// `--backends`' default as typed, `cpu,gpu`: [`DEFAULT_BACKENDS`].
+fn backends_default() -> &'static str {
+    static TEXT: OnceLock<String> = OnceLock::new();
+    TEXT.get_or_init(|| list_text(DEFAULT_BACKENDS))
+}
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
     /// Backends to time, comma-separated (`cpu`, `gpu`; `gpu` uses any adapter, lavapipe
     /// included, and is skipped with a notice where none exists). Default: both.
-    #[arg(long, value_delimiter = ',', default_value = "cpu,gpu")]
+    #[arg(long, value_delimiter = ',', default_value = backends_default())]
     pub backends: Vec<BackendChoice>,
     /// Only the shapes with these names (default: every shape of the table).
     #[arg(long, value_delimiter = ',')]
     pub shapes: Vec<String>,
     /// Timed passes per shape and backend, after one untimed warm-up (default 5).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = DEFAULT_REPS)]
     pub reps: usize,
     /// Also time a baseline in the same run.
     #[arg(long)]

@@ -1,101 +1,60 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_DIM, DEMO_TRIALS};
+use super::args::{check_trials, list_text, BackendArgs, CacheArgs, SeedArgs, SurveyArgs};
+use crate::experiment::demo::{self, run_into_folder, DemoConfig, DEMO_TRIALS};
 use crate::report;
-use crate::score::backend::{make_engine, BackendChoice};
-use crate::sim::budget::{
-    cache_bytes, check_synthetic_store_fits, check_trials_fit, default_cache_mib, synthetic_grid,
-};
+use crate::score::backend::make_engine;
+use crate::sim::budget::{check_synthetic_store_fits, check_trials_fit, synthetic_grid};
 use crate::sim::curves::TABLE_TIMES;
 use crate::sim::SimConfig;
-use crate::site::synthetic::{SiteKind, SyntheticSpec};
-use crate::survey::context::ContextParams;
-use crate::survey::policy::StuckRule;
+use crate::site::synthetic::{SiteKind, SyntheticSpec, VIT_S_DIM};
 use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// `--sites`' default as typed, `sparse,uniform`: [`SiteKind::PAPER`].
+pub fn sites_default() -> &'static str {
+    static TEXT: OnceLock<String> = OnceLock::new();
+    TEXT.get_or_init(|| list_text(SiteKind::PAPER.map(SiteKind::name)))
+}
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct DemoArgs {
     /// Directory for curves.csv, summary.json and the PNGs (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Master seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub seed: SeedArgs,
     /// Greedy trials per configuration (the paper: 100).
     #[arg(long, default_value_t = DEMO_TRIALS)]
     pub trials: usize,
     /// Embedding dimension of the synthetic patches (384 ViT-S, 768 ViT-B).
-    #[arg(long, default_value_t = DEMO_DIM)]
+    #[arg(long, default_value_t = VIT_S_DIM)]
     pub dim: usize,
     /// Sites to run (default: the paper's two, sparse and uniform; also patchy, drift).
     #[arg(
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "sparse,uniform"
+        default_value = sites_default()
     )]
     pub sites: Vec<SiteKind>,
     #[command(flatten)]
     pub survey: SurveyArgs,
-    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Cells per side of each site's grid (the paper's sites: 30 over 20 m).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = SyntheticSpec::DEFAULT_GRID)]
     pub grid: usize,
     /// Patches per side of each image (DINOv2 at 518 px: 37).
-    #[arg(long, default_value_t = 37)]
+    #[arg(long, default_value_t = SyntheticSpec::DEFAULT_PATCH_SIDE)]
     pub patch_side: usize,
     /// Skip the rendered-imagery site (the sparse site rendered as JPEGs, embedded by the
     /// bundled descriptor model through ONNX Runtime, then replayed).
     #[arg(long)]
     pub no_imagery: bool,
-    /// Memory cap of the simulator's pair-score cache, in MiB (default 4096, or half this
-    /// machine's memory if less); past it, scores are evicted and computed again when
-    /// needed (same results, more scoring).
-    #[arg(long, value_name = "N")]
-    pub cache_mib: Option<usize>,
-}
-
-/// The survey settings `demo` and `simulate` share: the context buffer and the stuck rule.
-#[derive(Debug, Clone, clap::Args)]
-pub struct SurveyArgs {
-    /// What a greedy trial boxed in by visited cells does.
-    #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
-    pub stuck: StuckRule,
-    /// Context patches sampled per buffer update, K.
-    #[arg(long, default_value_t = 25)]
-    pub k: usize,
-    /// Context buffer capacity, M (a multiple of K).
-    #[arg(long, default_value_t = 200)]
-    pub capacity: usize,
-    /// Target patches an observation needs to update a running buffer, τ.
-    #[arg(long, default_value_t = 5)]
-    pub tau: u32,
-}
-
-impl SurveyArgs {
-    /// Checks the flags, naming them as typed, and copies the settings into `cfg`.
-    pub fn apply(&self, cfg: &mut SimConfig) -> crate::Result<()> {
-        let context = ContextParams {
-            k: self.k,
-            capacity: self.capacity,
-            tau: self.tau,
-        };
-        context.validate_named("--k", "--capacity")?;
-        cfg.survey.stuck = self.stuck;
-        cfg.survey.context = context;
-        Ok(())
-    }
-}
-
-/// Checks `--trials` before the simulator's own check, which names its field `trials`.
-pub fn check_trials(trials: usize) -> crate::Result<()> {
-    if trials == 0 {
-        return Err(crate::Error::config("--trials", 0, "must be ≥ 1"));
-    }
-    Ok(())
+    #[command(flatten)]
+    pub cache: CacheArgs,
 }
 
 impl DemoArgs {
@@ -130,13 +89,10 @@ impl DemoArgs {
             self.dim,
         )?;
         let mut sim = SimConfig::new(self.dim);
-        sim.seed = self.seed;
+        sim.seed = self.seed.seed;
         check_trials(self.trials)?;
         sim.trials = self.trials;
-        sim.cache_bytes = cache_bytes(
-            "--cache-mib",
-            self.cache_mib.unwrap_or_else(default_cache_mib),
-        )?;
+        sim.cache_bytes = self.cache.bytes()?;
         self.survey.apply(&mut sim)?;
         sim.validate()?;
         check_trials_fit(
@@ -149,7 +105,7 @@ impl DemoArgs {
             .sites
             .iter()
             .map(|&kind| SyntheticSpec {
-                seed: self.seed,
+                seed: self.seed.seed,
                 dim: self.dim,
                 grid: self.grid,
                 patch_side: self.patch_side,
@@ -172,7 +128,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     if let Some(w) = crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches) {
         eprintln!("{w}");
     }
-    let (engine, notice) = make_engine(args.backend)?;
+    let (engine, notice) = make_engine(args.backend.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
     }

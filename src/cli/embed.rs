@@ -25,20 +25,20 @@ pub struct EmbedArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Images per model run (default 8).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = EmbedConfig::DEFAULT_BATCH)]
     pub batch: usize,
     /// Crop side in pixels, a multiple of the patch size 14 (default 518: 37×37 patches).
-    #[arg(long, default_value_t = 518)]
+    #[arg(long, default_value_t = EmbedConfig::DEFAULT_SIZE)]
     pub size: u32,
     /// Store the embeddings as f16 instead of f32 (half the disk).
     #[arg(long)]
     pub f16: bool,
     /// The runtime that runs the model: ONNX Runtime, or OpenVINO (`pip install openvino`).
-    #[arg(long, value_enum, default_value = "ort")]
+    #[arg(long, value_enum, default_value_t = Inference::default().runtime)]
     pub runtime: Runtime,
     /// The model's arithmetic: f32, or bf16 (with `--runtime openvino`; AMX where the CPU
     /// has it). The store stays f32 (or f16 with `--f16`).
-    #[arg(long, value_enum, default_value = "f32")]
+    #[arg(long, value_enum, default_value_t = Inference::default().precision)]
     pub precision: Precision,
 }
 

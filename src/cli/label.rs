@@ -1,8 +1,10 @@
 //! `reefscout label`: serves the operator's label page for a site directory on this
 //! machine. Parses the flags and calls [`crate::label`].
 
+use super::args::{sigma_default, BackendArgs};
 use crate::label::{check_host, runtime, serve, shutdown_signal, LabelConfig, LabelState};
-use crate::score::backend::BackendChoice;
+use crate::sim::SimConfig;
+use crate::survey::context::ContextParams;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -16,25 +18,24 @@ pub struct LabelArgs {
     #[arg(long)]
     pub species: Option<String>,
     /// TCP port (0 picks a free one).
-    #[arg(long, default_value_t = 8787)]
+    #[arg(long, default_value_t = LabelConfig::DEFAULT_PORT)]
     pub port: u16,
     /// Address to bind. Anything but loopback also needs --allow-remote.
-    #[arg(long, default_value = "127.0.0.1")]
+    #[arg(long, default_value = LabelConfig::DEFAULT_HOST)]
     pub host: String,
     /// Allow a --host other than loopback (the page has no authentication).
     #[arg(long)]
     pub allow_remote: bool,
     /// Default thresholds σ_target,σ_context (the page's slider moves σ_target).
-    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
+    #[arg(long, value_delimiter = ',', default_value = sigma_default())]
     pub sigma: Vec<f32>,
-    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Seed of the context sample's per-image order, as `simulate --seed`.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = SimConfig::DEFAULT_SEED)]
     pub seed: u64,
     /// Patches in the Fixed context sample, as `simulate --k`.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = ContextParams::DEFAULT_K)]
     pub k: usize,
 }
 
@@ -45,7 +46,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         site: args.site.clone(),
         species: args.species.clone(),
         sigma,
-        backend: args.backend,
+        backend: args.backend.backend,
         seed: args.seed,
         k: args.k,
     };

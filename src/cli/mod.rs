@@ -1,6 +1,7 @@
 //! The command line: clap subcommands parsed and validated into typed configs before any
 //! work starts. Each subcommand lives in its own module and returns `anyhow::Result`.
 
+pub mod args;
 pub mod bench;
 pub mod demo;
 pub mod embed;

@@ -1,13 +1,12 @@
 //! `reefscout online`: the vehicle side. Reads `{"cell":[r,c],"image":"…"}` lines on stdin
 //! and answers each with one JSON line on stdout (see [`crate::experiment::online`]).
 
-use crate::cli::demo::SurveyArgs;
+use super::args::{BackendArgs, SigmaArgs, SurveyArgs};
 use crate::experiment::online::{OnlineConfig, OnlineSession, OnlineSite};
-use crate::score::backend::{make_engine, BackendChoice};
+use crate::score::backend::make_engine;
 use crate::sim::SimConfig;
 use crate::site::Cell;
-use crate::survey::policy::parse_policy;
-use crate::survey::scorer::Thresholds;
+use crate::survey::policy::{parse_policy, VEHICLE_POLICY};
 use crate::Error;
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -25,28 +24,26 @@ pub struct OnlineArgs {
     #[arg(long)]
     pub exemplars: PathBuf,
     /// The policy, in `--policies` syntax.
-    #[arg(long, default_value = "target+ec:running")]
+    #[arg(long, default_value = VEHICLE_POLICY)]
     pub policy: String,
     /// ONNX model that embeds images outside the store (the store's preprocessing).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Master seed, as in `simulate --seed`.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = SimConfig::DEFAULT_SEED)]
     pub seed: u64,
     /// Which trial's start cell and random stream to use, as in `simulate`.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t)]
     pub trial: usize,
     /// Start cell ROW,COL (overrides the trial's).
     #[arg(long, value_delimiter = ',', num_args = 2)]
     pub start: Option<Vec<usize>>,
-    /// Thresholds σ_target,σ_context.
-    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
-    pub sigma: Vec<f32>,
+    #[command(flatten)]
+    pub sigma: SigmaArgs,
     #[command(flatten)]
     pub survey: SurveyArgs,
-    /// Scoring backend.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub backend: BackendArgs,
 }
 
 impl OnlineArgs {
@@ -77,7 +74,7 @@ impl OnlineArgs {
             seed: self.seed,
             trial: self.trial,
             start,
-            thresholds: Thresholds::from_slice("--sigma", &self.sigma)?,
+            thresholds: self.sigma.thresholds()?,
             survey: sim.survey,
         })
     }
@@ -90,7 +87,7 @@ pub fn run(args: &OnlineArgs) -> anyhow::Result<()> {
     if let Some(w) = crate::survey::context::k_above_patches_notice("--k", args.survey.k, patches) {
         eprintln!("{w}");
     }
-    let (engine, notice) = make_engine(args.backend)?;
+    let (engine, notice) = make_engine(args.backend.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
     }

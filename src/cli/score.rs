@@ -4,10 +4,19 @@
 //!
 //! The work is [`crate::score::interop`].
 
-use crate::score::backend::{make_engine, BackendChoice};
-use crate::score::interop::{load_inputs, score_to_file, ScoreRequest};
+use super::args::{list_text, sigma_default, BackendArgs};
+use crate::score::backend::make_engine;
+use crate::score::interop::{load_inputs, score_to_file, ScoreRequest, DEFAULT_CLASSES};
+use crate::score::ScoreParams;
 use crate::util::lock::lock_output;
 use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// `--classes`' default as typed, `target,context`: [`DEFAULT_CLASSES`].
+fn classes_default() -> &'static str {
+    static TEXT: OnceLock<String> = OnceLock::new();
+    TEXT.get_or_init(|| list_text(DEFAULT_CLASSES))
+}
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScoreArgs {
@@ -19,17 +28,16 @@ pub struct ScoreArgs {
     #[arg(long)]
     pub exemplars: PathBuf,
     /// Class tensor names, in class order (class k in the output is the k-th, 1-based).
-    #[arg(long, value_delimiter = ',', default_value = "target,context")]
+    #[arg(long, value_delimiter = ',', default_value = classes_default())]
     pub classes: Vec<String>,
     /// Threshold σ per class, in class order (cosine, in [0, 1]).
-    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
+    #[arg(long, value_delimiter = ',', default_value = sigma_default())]
     pub sigma: Vec<f32>,
     /// Sub-blocks per side of the patch grid for `block_counts` (default 3).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = ScoreParams::DEFAULT_SPLIT)]
     pub split: usize,
-    /// Scoring backend: auto (a hardware GPU, else the CPU engine), gpu, or cpu.
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Output safetensors: `class` [n,P] u8, `score` [n,P] f32, `counts` [n,C] u32,
     /// `block_counts` [n,split,split,C] u32. Written atomically.
     #[arg(long)]
@@ -58,7 +66,7 @@ pub fn run(args: &ScoreArgs) -> anyhow::Result<()> {
     for w in &inputs.warnings {
         eprintln!("{w}");
     }
-    let (engine, notice) = make_engine(args.backend)?;
+    let (engine, notice) = make_engine(args.backend.backend)?;
     if let Some(n) = notice {
         eprintln!("{n}");
     }

@@ -2,15 +2,13 @@
 //! species. Parses the flags into a [`SimulateConfig`] and runs
 //! [`crate::experiment::simulate`].
 
-use crate::cli::demo::SurveyArgs;
+use super::args::{check_trials, BackendArgs, CacheArgs, SeedArgs, SigmaArgs, SurveyArgs};
 use crate::experiment::simulate::{self, SimulateConfig};
 use crate::report;
-use crate::score::backend::{make_engine, BackendChoice};
-use crate::sim::budget::{cache_bytes, default_cache_mib};
+use crate::score::backend::make_engine;
 use crate::sim::curves::TABLE_TIMES;
 use crate::sim::SimConfig;
 use crate::survey::policy::parse_policies;
-use crate::survey::scorer::Thresholds;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -31,11 +29,10 @@ pub struct SimulateArgs {
     #[arg(long, value_delimiter = ',')]
     pub policies: Vec<String>,
     /// Greedy trials per policy (the paper: 100).
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = SimConfig::PAPER_TRIALS)]
     pub trials: usize,
-    /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
-    pub backend: BackendChoice,
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -44,39 +41,30 @@ pub struct SimulateArgs {
     /// `{"image": …, "patches": [i, …]}`. Without it, clicks are simulated from ground truth.
     #[arg(long)]
     pub exemplars: Option<PathBuf>,
-    /// Master seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub seed: SeedArgs,
     #[command(flatten)]
     pub survey: SurveyArgs,
-    /// Thresholds σ_target,σ_context (the paper's, for DINOv2: 0.3,0.1). Other models need
-    /// their own: the descriptor model's unrelated patches reach cosine 0.1 easily.
-    #[arg(long, value_delimiter = ',', default_value = "0.3,0.1")]
-    pub sigma: Vec<f32>,
+    #[command(flatten)]
+    pub sigma: SigmaArgs,
     /// Also write every trial's path as CSV (`policy,context,trial,step,row,col`).
     #[arg(long)]
     pub trajectories: Option<PathBuf>,
-    /// Memory cap of the simulator's pair-score cache, in MiB (default 4096, or half this
-    /// machine's memory if less); past it, scores are evicted and computed again when
-    /// needed (same results, more scoring).
-    #[arg(long, value_name = "N")]
-    pub cache_mib: Option<usize>,
+    #[command(flatten)]
+    pub cache: CacheArgs,
 }
 
 impl SimulateArgs {
     /// The validated configuration.
     pub fn to_config(&self) -> crate::Result<SimulateConfig> {
         let mut sim = SimConfig::new(1);
-        sim.seed = self.seed;
-        super::demo::check_trials(self.trials)?;
+        sim.seed = self.seed.seed;
+        check_trials(self.trials)?;
         sim.trials = self.trials;
-        sim.cache_bytes = cache_bytes(
-            "--cache-mib",
-            self.cache_mib.unwrap_or_else(default_cache_mib),
-        )?;
+        sim.cache_bytes = self.cache.bytes()?;
         self.survey.apply(&mut sim)?;
         sim.policies = parse_policies(&self.policies)?;
-        sim.thresholds = Thresholds::from_slice("--sigma", &self.sigma)?;
+        sim.thresholds = self.sigma.thresholds()?;
         sim.validate()?;
         Ok(SimulateConfig {
             site: self.site.clone(),
@@ -105,7 +93,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     for w in warnings.into_iter().flatten() {
         eprintln!("{w}");
     }
-    let (engine, notice) = make_engine(args.backend)?;
+    let (engine, notice) = make_engine(args.backend.backend)?;
     if let Some(notice) = notice {
         eprintln!("{notice}");
     }

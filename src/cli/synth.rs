@@ -1,8 +1,9 @@
 //! `reefscout synth`: renders the embedded synthetic reef as a site directory of imagery
 //! (orthomosaic, labels, one JPEG per cell, cameras.csv, site.toml) for the real pipeline.
 
+use crate::sim::SimConfig;
 use crate::site::render::{render_site, RenderSpec};
-use crate::site::synthetic::SiteKind;
+use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -16,28 +17,28 @@ pub struct SynthArgs {
     pub out: PathBuf,
     /// Seed of the layout, colonies and textures (the same seed as `demo` gives the same
     /// layout and colonies).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = SimConfig::DEFAULT_SEED)]
     pub seed: u64,
     /// Cells per side of the grid.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = SyntheticSpec::DEFAULT_GRID)]
     pub grid: usize,
     /// Side of the site in metres.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = SyntheticSpec::DEFAULT_SITE_M)]
     pub site_m: f64,
     /// Side of each square image in pixels (DINOv2: 518).
-    #[arg(long, default_value_t = 518)]
+    #[arg(long, default_value_t = RenderSpec::DEFAULT_IMAGE_PX)]
     pub image_px: usize,
     /// Image footprint in cells per side.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = SyntheticSpec::DEFAULT_FOOTPRINT_CELLS)]
     pub footprint_cells: usize,
     /// Largest camera position jitter along each axis, in centimetres.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = RenderSpec::DEFAULT_JITTER_CM)]
     pub jitter_cm: f64,
     /// JPEG quality of the images (1–100).
-    #[arg(long, default_value_t = 90)]
+    #[arg(long, default_value_t = RenderSpec::DEFAULT_JPEG_QUALITY)]
     pub quality: u8,
     /// Longest side of ortho_thumb.png in pixels.
-    #[arg(long, default_value_t = 1024)]
+    #[arg(long, default_value_t = RenderSpec::DEFAULT_THUMB_PX)]
     pub thumb_px: usize,
 }
 

@@ -137,6 +137,13 @@ pub struct EmbedConfig {
     pub progress: bool,
 }
 
+impl EmbedConfig {
+    /// Images per model run unless told otherwise.
+    pub const DEFAULT_BATCH: usize = 8;
+    /// DINOv2's crop side: 37×37 patches of 14 px.
+    pub const DEFAULT_SIZE: u32 = 518;
+}
+
 /// What a run did.
 #[derive(Debug, Clone)]
 pub struct EmbedSummary {

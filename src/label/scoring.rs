@@ -2,15 +2,14 @@
 //! site map under the Fixed context buffer, exactly as the simulator would see them.
 //!
 //! The target exemplars are the clicked patches. The Fixed buffer is the simulator's initial
-//! sample: the first K patches of the clicked image, in its seeded per-image order, that the
-//! target alone does not claim (`survey::context::{random_order, first_non_target}` with the
-//! key `util::seeds::Key` of the seed, site and species). The map gives, per cell, the target
+//! sample, drawn by the same [`SampleBank::draw`] from the classes the target alone gives,
+//! with the key `util::seeds::Key` of the seed, site and species. The map gives, per cell, the target
 //! and context detections (patches of each class after the argmax) in the centre sub-block
 //! of the cell's candidate image, which is what the simulator's heatmaps show.
 
 use super::state::LabelState;
 use crate::score::{ExemplarSet, Job, ScoreParams};
-use crate::survey::context::{first_non_target, random_order};
+use crate::survey::context::SampleBank;
 use crate::util::seeds::Key;
 use crate::Result;
 use std::time::Instant;
@@ -101,13 +100,10 @@ pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
         &state.site.name,
         &state.site.species[req.species],
     );
-    let order = random_order(p, &mut key.rng("sample-order", req.image as u64));
-    let picks = first_non_target(&class_t, 1, &order, state.config.k);
-    let context = ExemplarSet::from_rows(
-        "context sample",
-        picks.iter().map(|&q| store.patch(req.image, q as usize)),
-        dim,
-    )?;
+    let mut bank = SampleBank::new(key, state.config.k, dim);
+    let sample = bank.draw(req.image, &class_t, |q| store.patch(req.image, q))?;
+    let context = bank.set(sample);
+    let picks = bank.patches(sample).1.to_vec();
     let both = ScoreParams {
         sigma: req.sigma.to_vec(),
         split: 1,
@@ -118,7 +114,7 @@ pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
             store,
             &[Job {
                 image: req.image,
-                classes: vec![&target, &context],
+                classes: vec![&target, context],
             }],
             &both,
         )?
@@ -132,7 +128,7 @@ pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
         let jobs: Vec<Job> = (0..state.centre_images.len())
             .map(|j| Job {
                 image: j,
-                classes: vec![&target, &context],
+                classes: vec![&target, context],
             })
             .collect();
         let scored = engine.score(&state.centre, &jobs, &both)?;

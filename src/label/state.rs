@@ -9,9 +9,12 @@
 
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::score::{block_bounds, ScoreEngine};
+use crate::sim::SimConfig;
 use crate::site::manifest::SiteDir;
 use crate::site::Site;
 use crate::store::PatchStore;
+use crate::survey::context::ContextParams;
+use crate::survey::scorer::Thresholds;
 use crate::{Error, Result};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -24,24 +27,31 @@ pub struct LabelConfig {
     /// The species the page opens with and the context sample is keyed by (default: the
     /// site's first species).
     pub species: Option<String>,
-    /// Default thresholds `[σ_target, σ_context]` (0.3, 0.1).
+    /// Default thresholds `[σ_target, σ_context]` (default [`Thresholds::PAPER`]).
     pub sigma: [f32; 2],
     pub backend: BackendChoice,
-    /// The seed of the context sample's per-image order, as `simulate --seed` (default 0).
+    /// The seed of the context sample's per-image order, as `simulate --seed`.
     pub seed: u64,
-    /// Patches in the Fixed context sample, K, as `simulate --k` (default 25).
+    /// Patches in the Fixed context sample, K, as `simulate --k`.
     pub k: usize,
 }
 
 impl LabelConfig {
+    /// The TCP port the page is served on unless told otherwise.
+    pub const DEFAULT_PORT: u16 = 8787;
+    /// The address bound unless told otherwise: loopback only.
+    pub const DEFAULT_HOST: &str = "127.0.0.1";
+
+    /// `simulate`'s defaults: the paper's thresholds and K, seed 0, the auto backend.
     pub fn new(site: impl Into<PathBuf>) -> Self {
+        let sigma = Thresholds::default();
         Self {
             site: site.into(),
             species: None,
-            sigma: [0.3, 0.1],
+            sigma: [sigma.target, sigma.context],
             backend: BackendChoice::Auto,
-            seed: 0,
-            k: 25,
+            seed: SimConfig::DEFAULT_SEED,
+            k: ContextParams::DEFAULT_K,
         }
     }
 }
@@ -49,7 +59,7 @@ impl LabelConfig {
 /// Checks a `[σ_target, σ_context]` pair, as every survey command does; `field` names it
 /// in the error.
 pub fn check_sigma(field: &str, sigma: &[f32]) -> Result<[f32; 2]> {
-    crate::survey::scorer::Thresholds::from_slice(field, sigma).map(|t| [t.target, t.context])
+    Thresholds::from_slice(field, sigma).map(|t| [t.target, t.context])
 }
 
 /// Everything the routes read; built once, shared by every request.
@@ -204,10 +214,10 @@ impl LabelState {
             sigma[0],
             sigma[1],
         );
-        if self.config.seed != 0 {
+        if self.config.seed != SimConfig::DEFAULT_SEED {
             cmd += &format!(" --seed {}", self.config.seed);
         }
-        if self.config.k != 25 {
+        if self.config.k != ContextParams::DEFAULT_K {
             cmd += &format!(" --k {}", self.config.k);
         }
         cmd + &format!(" --out {}", shell_word(&format!("out/{species}")))

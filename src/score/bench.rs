@@ -36,6 +36,11 @@ impl BenchShape {
     }
 }
 
+/// Timed passes per shape and backend unless told otherwise (after one untimed warm-up).
+pub const DEFAULT_REPS: usize = 5;
+/// The backends timed unless told otherwise, as `bench --backends` names them.
+pub const DEFAULT_BACKENDS: [&str; 2] = ["cpu", "gpu"];
+
 /// The named shapes: 4 images of 37×37 patches (DINOv2 at 518 px), ViT-S and ViT-B dims,
 /// a fresh buffer (5 + 20), 200 exemplars (5 + 195) and a full one (25 + 200).
 pub const SHAPES: [BenchShape; 5] = [

@@ -11,6 +11,9 @@ use crate::{Error, Result};
 use safetensors::Dtype;
 use std::path::{Path, PathBuf};
 
+/// The class tensor names read unless told otherwise, in class order.
+pub const DEFAULT_CLASSES: [&str; 2] = ["target", "context"];
+
 /// What to score: the two files, the class tensor names, thresholds and split.
 #[derive(Debug, Clone)]
 pub struct ScoreRequest {

@@ -108,9 +108,9 @@ pub fn unit_rows(raw: &[f32], dim: usize) -> Vec<f32> {
 /// The parameters of Eq. 6–8 and of the counting.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScoreParams {
-    /// Threshold σ_c per class, in class order. Default `[0.3, 0.1]` (target, context).
+    /// Threshold σ_c per class, in class order (default [`ScoreParams::PAPER_SIGMA`]).
     pub sigma: Vec<f32>,
-    /// Sub-blocks per side of the patch grid. Default 3 (the 3×3 neighbourhood).
+    /// Sub-blocks per side of the patch grid (default [`ScoreParams::DEFAULT_SPLIT`]).
     pub split: usize,
     /// Half-width of the band around a threshold or a class tie inside which a decision is
     /// re-made in f64. Default [`ScoreParams::epsilon_for_dim`], a bound on f32 dot error.
@@ -118,11 +118,17 @@ pub struct ScoreParams {
 }
 
 impl ScoreParams {
+    /// The paper's thresholds for DINOv2, σ_target then σ_context: the one spelling of
+    /// these numbers (the survey's `Thresholds::PAPER` is built from it).
+    pub const PAPER_SIGMA: [f32; 2] = [0.3, 0.1];
+    /// Sub-blocks per side: the 3×3 neighbourhood of an image's cell.
+    pub const DEFAULT_SPLIT: usize = 3;
+
     /// Target and context thresholds from the paper, split 3, and epsilon for `dim`.
     pub fn paper(dim: usize) -> Self {
         Self {
-            sigma: vec![0.3, 0.1],
-            split: 3,
+            sigma: Self::PAPER_SIGMA.to_vec(),
+            split: Self::DEFAULT_SPLIT,
             epsilon: Self::epsilon_for_dim(dim),
         }
     }

@@ -32,9 +32,9 @@ use substrate::{HeadParams, SubstrateHead};
 pub struct SimConfig {
     /// Master seed (default 0): the same seed gives the same trials on every backend.
     pub seed: u64,
-    /// Trials per policy that starts at random (default 100).
+    /// Trials per policy that starts at random (default [`SimConfig::PAPER_TRIALS`]).
     pub trials: usize,
-    /// σ_target and σ_context (0.3, 0.1).
+    /// σ_target and σ_context (default [`Thresholds::PAPER`]).
     pub thresholds: Thresholds,
     /// Half-width of the f64 re-decision band (default: the f32 bound for the dimension).
     pub epsilon: f32,
@@ -53,10 +53,16 @@ pub struct SimConfig {
 }
 
 impl SimConfig {
+    /// The paper's trials per randomly started policy: `simulate --trials`' default and an
+    /// experiment file's.
+    pub const PAPER_TRIALS: usize = 100;
+    /// The master seed a run uses unless told otherwise (every command's `--seed`).
+    pub const DEFAULT_SEED: u64 = 0;
+
     pub fn new(dim: usize) -> Self {
         Self {
-            seed: 0,
-            trials: 100,
+            seed: Self::DEFAULT_SEED,
+            trials: Self::PAPER_TRIALS,
             thresholds: Thresholds::PAPER,
             epsilon: ScoreParams::epsilon_for_dim(dim),
             survey: SurveyParams::default(),

@@ -127,28 +127,42 @@ pub struct SyntheticSpec {
     pub kind: SiteKind,
     /// Seeds layout, colonies and noise (default 0).
     pub seed: u64,
-    /// Cells per side of the square grid (default 30).
+    /// Cells per side of the square grid (default [`SyntheticSpec::DEFAULT_GRID`]).
     pub grid: usize,
-    /// Side of the site in metres (default 20).
+    /// Side of the site in metres (default [`SyntheticSpec::DEFAULT_SITE_M`]).
     pub site_m: f64,
-    /// Patches per side of each image (default 37, DINOv2 at 518 px with 14 px patches).
+    /// Patches per side of each image (default [`SyntheticSpec::DEFAULT_PATCH_SIDE`]).
     pub patch_side: usize,
-    /// Embedding dimension (default 768, ViT-B).
+    /// Embedding dimension (default [`VIT_B_DIM`]).
     pub dim: usize,
-    /// Image footprint in cells per side (default 3, one camera footprint).
+    /// Image footprint in cells per side (default [`SyntheticSpec::DEFAULT_FOOTPRINT_CELLS`]).
     pub footprint_cells: usize,
 }
 
+/// The embedding dimension of ViT-B/14 (DINOv2-base): [`SyntheticSpec::new`]'s default.
+pub const VIT_B_DIM: usize = 768;
+/// The embedding dimension of ViT-S/14 (DINOv2-small): the default of `demo --dim` and of
+/// an experiment file's synthetic `[[site]]` (half ViT-B's memory).
+pub const VIT_S_DIM: usize = 384;
+
 impl SyntheticSpec {
+    /// The paper's sites: 30 cells per side over 20 m.
+    pub const DEFAULT_GRID: usize = 30;
+    pub const DEFAULT_SITE_M: f64 = 20.0;
+    /// DINOv2 at 518 px with 14 px patches.
+    pub const DEFAULT_PATCH_SIDE: usize = 37;
+    /// One camera footprint.
+    pub const DEFAULT_FOOTPRINT_CELLS: usize = 3;
+
     pub fn new(kind: SiteKind) -> Self {
         Self {
             kind,
             seed: 0,
-            grid: 30,
-            site_m: 20.0,
-            patch_side: 37,
-            dim: 768,
-            footprint_cells: 3,
+            grid: Self::DEFAULT_GRID,
+            site_m: Self::DEFAULT_SITE_M,
+            patch_side: Self::DEFAULT_PATCH_SIDE,
+            dim: VIT_B_DIM,
+            footprint_cells: Self::DEFAULT_FOOTPRINT_CELLS,
         }
     }
 }

@@ -64,25 +64,33 @@ impl ContextMode {
 /// Buffer sizes and the update rule's threshold.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ContextParams {
-    /// Patches sampled per initialisation or update, K (default 25).
+    /// Patches sampled per initialisation or update, K.
     pub k: usize,
-    /// Capacity, M (default 200).
+    /// Capacity, M.
     pub capacity: usize,
-    /// Target patches an observation needs before it updates a running buffer, τ (default 5).
+    /// Target patches an observation needs before it updates a running buffer, τ.
     pub tau: u32,
 }
 
 impl Default for ContextParams {
+    /// The paper's K, M and τ.
     fn default() -> Self {
         Self {
-            k: 25,
-            capacity: 200,
-            tau: 5,
+            k: Self::DEFAULT_K,
+            capacity: Self::DEFAULT_CAPACITY,
+            tau: Self::DEFAULT_TAU,
         }
     }
 }
 
 impl ContextParams {
+    /// The paper's K: the default of every command's `--k` and of an experiment's sweep.
+    pub const DEFAULT_K: usize = 25;
+    /// The paper's M (`--capacity`).
+    pub const DEFAULT_CAPACITY: usize = 200;
+    /// The paper's τ (`--tau`).
+    pub const DEFAULT_TAU: u32 = 5;
+
     pub fn validate(&self) -> Result<()> {
         self.validate_named("context k", "context capacity")
     }

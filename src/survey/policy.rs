@@ -281,6 +281,10 @@ fn parse_item(item: &str) -> Result<Vec<Policy>> {
         .collect())
 }
 
+/// The vehicle's policy unless told otherwise (`online --policy`), in `--policies` syntax:
+/// the paper's method.
+pub const VEHICLE_POLICY: &str = "target+ec:running";
+
 /// Parses exactly one policy (such as `online --policy`); `flag` names it in errors.
 pub fn parse_policy(flag: &str, item: &str) -> Result<Policy> {
     let mut parsed = parse_item(item.trim())?;

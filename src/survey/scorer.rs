@@ -16,18 +16,31 @@ use std::sync::Arc;
 /// The survey's two thresholds (Eq. 6).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Thresholds {
-    /// σ_target (the paper: 0.3).
+    /// σ_target.
     pub target: f32,
-    /// σ_context (the paper: 0.1).
+    /// σ_context.
     pub context: f32,
 }
 
+impl Default for Thresholds {
+    /// [`Thresholds::PAPER`].
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
 impl Thresholds {
-    /// The paper's thresholds for DINOv2.
+    /// The paper's thresholds for DINOv2 ([`ScoreParams::PAPER_SIGMA`]): the default of every
+    /// command's `--sigma` and of an experiment's sweep.
     pub const PAPER: Thresholds = Thresholds {
-        target: 0.3,
-        context: 0.1,
+        target: ScoreParams::PAPER_SIGMA[0],
+        context: ScoreParams::PAPER_SIGMA[1],
     };
+
+    /// As a `--sigma` value is typed: `target,context` (`0.3,0.1`).
+    pub fn flag_text(&self) -> String {
+        format!("{},{}", self.target, self.context)
+    }
 
     /// In class order, as the engine takes them.
     pub fn as_vec(&self) -> Vec<f32> {

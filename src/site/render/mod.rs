@@ -44,23 +44,31 @@ pub struct RenderSpec {
     pub kind: SiteKind,
     /// Seeds the layout and colonies (as in the synthetic site) and every texture.
     pub seed: u64,
-    /// Cells per side (default 30).
+    /// Cells per side (default [`SyntheticSpec::DEFAULT_GRID`]).
     pub grid: usize,
-    /// Side of the site in metres (default 20).
+    /// Side of the site in metres (default [`SyntheticSpec::DEFAULT_SITE_M`]).
     pub site_m: f64,
-    /// Side of each square image in pixels (default 518).
+    /// Side of each square image in pixels (default [`RenderSpec::DEFAULT_IMAGE_PX`]).
     pub image_px: usize,
-    /// Image footprint in cells per side (default 3).
+    /// Image footprint in cells per side (default [`SyntheticSpec::DEFAULT_FOOTPRINT_CELLS`]).
     pub footprint_cells: usize,
-    /// Largest camera position jitter in metres along each axis (default 0.03).
+    /// Largest camera position jitter in metres along each axis (default
+    /// [`RenderSpec::DEFAULT_JITTER_CM`] cm).
     pub jitter_m: f64,
-    /// JPEG quality of the images (default 90).
+    /// JPEG quality of the images (default [`RenderSpec::DEFAULT_JPEG_QUALITY`]).
     pub jpeg_quality: u8,
-    /// Longest side of `ortho_thumb.png` (default 1024).
+    /// Longest side of `ortho_thumb.png` (default [`RenderSpec::DEFAULT_THUMB_PX`]).
     pub thumb_px: usize,
 }
 
 impl RenderSpec {
+    /// DINOv2's input size.
+    pub const DEFAULT_IMAGE_PX: usize = 518;
+    /// Largest camera jitter along each axis, in centimetres (as `synth --jitter-cm` takes it).
+    pub const DEFAULT_JITTER_CM: f64 = 3.0;
+    pub const DEFAULT_JPEG_QUALITY: u8 = 90;
+    pub const DEFAULT_THUMB_PX: usize = 1024;
+
     /// The synthetic site's layout defaults (seed, grid, size, footprint), rendered at
     /// DINOv2's input size.
     pub fn new(kind: SiteKind) -> Self {
@@ -70,11 +78,11 @@ impl RenderSpec {
             seed: layout.seed,
             grid: layout.grid,
             site_m: layout.site_m,
-            image_px: 518,
+            image_px: Self::DEFAULT_IMAGE_PX,
             footprint_cells: layout.footprint_cells,
-            jitter_m: 0.03,
-            jpeg_quality: 90,
-            thumb_px: 1024,
+            jitter_m: Self::DEFAULT_JITTER_CM / 100.0,
+            jpeg_quality: Self::DEFAULT_JPEG_QUALITY,
+            thumb_px: Self::DEFAULT_THUMB_PX,
         }
     }
 

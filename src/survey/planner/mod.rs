@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 
 /// Sub-blocks per side of an image's patch grid: sub-block (r, s) covers the neighbour cell
 /// (row + r − 1, col + s − 1).
-pub const SPLIT: usize = 3;
+pub const SPLIT: usize = crate::score::ScoreParams::DEFAULT_SPLIT;
 /// Sub-blocks per image.
 pub const BLOCKS: usize = SPLIT * SPLIT;
 /// The sub-block that covers the cell the image was taken at.
