@@ -17,7 +17,7 @@ use reefscout::sim::{
 };
 use reefscout::site::synthetic::{generate, GroundPlan, Habitat, SiteKind, SyntheticSpec};
 use reefscout::site::Site;
-use reefscout::survey::context::SampleId;
+use reefscout::survey::context::{ContextParams, SampleId};
 use reefscout::survey::planner::SPLIT;
 use reefscout::survey::policy::{parse_policies, Policy};
 use reefscout::survey::Survey;
@@ -141,7 +141,8 @@ fn main() -> reefscout::Result<()> {
     let mut cfg = SimConfig::new(site.store.dim());
     cfg.seed = a.seed;
     cfg.trials = a.trials;
-    cfg.survey.context.tau = a.tau;
+    let c = cfg.survey.context;
+    cfg.survey.context = ContextParams::new(c.k(), c.capacity(), a.tau)?;
     let policies: Vec<Policy> = parse_policies(&a.policies)?
         .into_iter()
         .filter(|p| p.uses_classes())
@@ -168,7 +169,7 @@ fn main() -> reefscout::Result<()> {
             cfg.thresholds,
             cfg.epsilon,
             key,
-            cfg.survey.context.k,
+            cfg.survey.context.k(),
             &hard,
         )?;
         let initial: SampleId = initial_sample(&mut cache, &clicks)?;

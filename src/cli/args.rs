@@ -28,7 +28,7 @@ pub fn sigma_default() -> &'static str {
 #[derive(Debug, Clone, clap::Args)]
 pub struct SurveyArgs {
     /// What a greedy trial boxed in by visited cells does.
-    #[arg(long, value_enum, default_value_t = StuckRule::RandomStep)]
+    #[arg(long, value_enum, default_value_t = StuckRule::default())]
     pub stuck: StuckRule,
     /// Context patches sampled per buffer update, K.
     #[arg(long, default_value_t = ContextParams::DEFAULT_K)]
@@ -44,14 +44,9 @@ pub struct SurveyArgs {
 impl SurveyArgs {
     /// Checks the flags, naming them as typed, and copies the settings into `cfg`.
     pub fn apply(&self, cfg: &mut SimConfig) -> crate::Result<()> {
-        let context = ContextParams {
-            k: self.k,
-            capacity: self.capacity,
-            tau: self.tau,
-        };
-        context.validate_named("--k", "--capacity")?;
+        cfg.survey.context =
+            ContextParams::new_named(self.k, self.capacity, self.tau, "--k", "--capacity")?;
         cfg.survey.stuck = self.stuck;
-        cfg.survey.context = context;
         Ok(())
     }
 }
@@ -76,7 +71,7 @@ impl SigmaArgs {
 #[derive(Debug, Clone, clap::Args)]
 pub struct BackendArgs {
     /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    #[arg(long, value_enum, default_value_t = BackendChoice::default())]
     pub backend: BackendChoice,
 }
 

@@ -140,7 +140,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     for notice in out
         .runs
         .iter()
-        .filter_map(|r| r.short_sample_notice(cfg.sim.survey.context.k))
+        .filter_map(|r| r.short_sample_notice(cfg.sim.survey.context.k()))
     {
         eprintln!("{notice}");
     }

@@ -50,7 +50,6 @@ impl OnlineArgs {
     pub fn to_config(&self) -> crate::Result<OnlineConfig> {
         let mut sim = SimConfig::new(1);
         self.survey.apply(&mut sim)?;
-        sim.survey.context.validate()?;
         let start = match self.start.as_deref() {
             None => None,
             Some([row, col]) => Some(Cell {

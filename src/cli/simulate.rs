@@ -112,7 +112,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     bar.set_message(format!("{}: {}", site.name, args.species));
     let run = simulate::run(&prepared, engine.as_ref(), &|n| bar.inc(n))?;
     bar.finish_and_clear();
-    if let Some(notice) = run.short_sample_notice(cfg.sim.survey.context.k) {
+    if let Some(notice) = run.short_sample_notice(cfg.sim.survey.context.k()) {
         eprintln!("{notice}");
     }
     simulate::write_outputs(&cfg, &prepared, &run, &engine.describe(), start, folder)

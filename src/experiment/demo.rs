@@ -129,10 +129,7 @@ pub const IMAGERY_GRID: usize = 15;
 const IMAGERY_SITE_M: f64 = 10.0;
 const IMAGERY_PX: usize = 252;
 /// Thresholds for the descriptor model, whose cosines run higher than DINOv2's.
-pub const DESCRIPTOR_SIGMA: Thresholds = Thresholds {
-    target: 0.5,
-    context: 0.5,
-};
+pub const DESCRIPTOR_SIGMA: Thresholds = Thresholds::new_const(0.5, 0.5);
 /// The descriptor model of `assets/`, bundled so the demo needs no files beside the binary.
 pub static DESCRIPTOR_ONNX: &[u8] = include_bytes!("../../assets/descriptor.onnx");
 
@@ -199,7 +196,7 @@ fn run_imagery(
         "model_sha256": meta.job.model_sha256,
         "dim": meta.dim,
         "patches_per_image": meta.patches(),
-        "sigma": [sim.thresholds.target, sim.thresholds.context],
+        "sigma": [sim.thresholds.target(), sim.thresholds.context()],
         "embed_images_per_s": embedded.images_per_s(),
         "wall_s": start.elapsed().as_secs_f64(),
     });

@@ -127,7 +127,7 @@ impl<'a> OnlineSession<'a> {
             target,
             cfg.thresholds,
             key,
-            cfg.survey.context.k,
+            cfg.survey.context.k(),
         )?;
         let initial = initial_sample(&mut scorer, &clicks)?;
         let grid = site.dir.grid;

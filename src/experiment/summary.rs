@@ -156,7 +156,7 @@ impl Summary {
             wall_s,
             seed: cfg.seed,
             trials: cfg.trials,
-            sigma: [cfg.thresholds.target, cfg.thresholds.context],
+            sigma: [cfg.thresholds.target(), cfg.thresholds.context()],
             epsilon: cfg.epsilon,
             context: cfg.survey.context,
             clicks: cfg.clicks,

@@ -48,8 +48,8 @@ impl LabelConfig {
         Self {
             site: site.into(),
             species: None,
-            sigma: [sigma.target, sigma.context],
-            backend: BackendChoice::Auto,
+            sigma: [sigma.target(), sigma.context()],
+            backend: BackendChoice::default(),
             seed: SimConfig::DEFAULT_SEED,
             k: ContextParams::DEFAULT_K,
         }
@@ -59,7 +59,7 @@ impl LabelConfig {
 /// Checks a `[σ_target, σ_context]` pair, as every survey command does; `field` names it
 /// in the error.
 pub fn check_sigma(field: &str, sigma: &[f32]) -> Result<[f32; 2]> {
-    Thresholds::from_slice(field, sigma).map(|t| [t.target, t.context])
+    Thresholds::from_slice(field, sigma).map(|t| [t.target(), t.context()])
 }
 
 /// Everything the routes read; built once, shared by every request.

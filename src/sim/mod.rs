@@ -81,11 +81,10 @@ impl SimConfig {
         if self.policies.is_empty() {
             return Err(Error::config("policies", "", "name at least one policy"));
         }
-        Thresholds::from_slice("sigma", &self.thresholds.as_vec())?;
         if !(self.epsilon.is_finite() && self.epsilon >= 0.0) {
             return Err(Error::config("epsilon", self.epsilon, "must be ≥ 0"));
         }
-        self.survey.context.validate()
+        Ok(())
     }
 }
 
@@ -244,7 +243,7 @@ pub fn run_species(
         cfg.thresholds,
         cfg.epsilon,
         key,
-        cfg.survey.context.k,
+        cfg.survey.context.k(),
         hard_blocks,
     )?;
     cache.set_cap(cfg.cache_bytes);

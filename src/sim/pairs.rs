@@ -320,8 +320,8 @@ impl<'a> PairCache<'a> {
         let kept = |v: f32, s: f32| if v >= s { v as f64 } else { 0.0 };
         let (mut t, mut c, mut n) = (0.0, 0.0, 0usize);
         for q in (0..p).filter(|&q| self.block_of[q] as usize == CENTRE_BLOCK) {
-            t += kept(st[q], sigma.target);
-            c += kept(sc[q], sigma.context);
+            t += kept(st[q], sigma.target());
+            c += kept(sc[q], sigma.context());
             n += 1;
         }
         let n = n.max(1) as f64;

@@ -61,15 +61,13 @@ impl ContextMode {
     }
 }
 
-/// Buffer sizes and the update rule's threshold.
+/// Buffer sizes and the update rule's threshold: built only through a checking constructor
+/// (K ≥ 1, M a multiple of K), so a value that exists is valid.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ContextParams {
-    /// Patches sampled per initialisation or update, K.
-    pub k: usize,
-    /// Capacity, M.
-    pub capacity: usize,
-    /// Target patches an observation needs before it updates a running buffer, τ.
-    pub tau: u32,
+    k: usize,
+    capacity: usize,
+    tau: u32,
 }
 
 impl Default for ContextParams {
@@ -91,12 +89,40 @@ impl ContextParams {
     /// The paper's τ (`--tau`).
     pub const DEFAULT_TAU: u32 = 5;
 
-    pub fn validate(&self) -> Result<()> {
-        self.validate_named("context k", "context capacity")
+    /// K, M and τ, refused unless K ≥ 1 and M is a multiple of K.
+    pub fn new(k: usize, capacity: usize, tau: u32) -> Result<Self> {
+        Self::new_named(k, capacity, tau, "context k", "context capacity")
     }
 
-    /// [`Self::validate`], naming K and M as the user wrote them (`--k`, `--capacity`).
-    pub fn validate_named(&self, k_name: &str, capacity_name: &str) -> Result<()> {
+    /// [`Self::new`], naming K and M in errors as the user wrote them (`--k`, `--capacity`).
+    pub fn new_named(
+        k: usize,
+        capacity: usize,
+        tau: u32,
+        k_name: &str,
+        capacity_name: &str,
+    ) -> Result<Self> {
+        let params = Self { k, capacity, tau };
+        params.check(k_name, capacity_name)?;
+        Ok(params)
+    }
+
+    /// Patches sampled per initialisation or update, K.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Capacity, M.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Target patches an observation needs before it updates a running buffer, τ.
+    pub fn tau(&self) -> u32 {
+        self.tau
+    }
+
+    fn check(&self, k_name: &str, capacity_name: &str) -> Result<()> {
         if self.k == 0 {
             return Err(Error::config(k_name, self.k, "must be ≥ 1"));
         }

@@ -28,7 +28,7 @@ impl Default for SurveyParams {
         Self {
             context: ContextParams::default(),
             weights: SignalWeights::default(),
-            stuck: StuckRule::RandomStep,
+            stuck: StuckRule::default(),
         }
     }
 }
@@ -89,7 +89,6 @@ impl Survey {
         initial: SampleId,
         rng: ChaCha8Rng,
     ) -> Result<Self> {
-        params.context.validate()?;
         if start.row >= grid.rows || start.col >= grid.cols {
             return Err(Error::config(
                 "start",
@@ -166,7 +165,7 @@ impl Survey {
             && !(mode == Some(ContextMode::RunningNovel) && self.sampled.contains(&image));
         let obs = if self.uses_classes() {
             let live = self.buffer.live();
-            let tau = running.then_some(self.params.context.tau);
+            let tau = running.then_some(self.params.context.tau());
             Some(scorer.observe(image, &live, tau)?)
         } else {
             None

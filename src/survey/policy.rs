@@ -84,9 +84,10 @@ impl Default for SignalWeights {
 }
 
 /// What the greedy policy does when it is boxed in by visited cells.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 pub enum StuckRule {
     /// A seeded random step to any in-grid neighbour (default).
+    #[default]
     RandomStep,
     /// One step toward the nearest unvisited cell (Chebyshev distance, lowest index on ties).
     NearestUnvisited,

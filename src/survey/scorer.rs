@@ -13,13 +13,12 @@ use crate::{Error, Result};
 use std::collections::HashMap;
 use std::sync::Arc;
 
-/// The survey's two thresholds (Eq. 6).
+/// The survey's two thresholds (Eq. 6), each in [0, 1]: built only through a checking
+/// constructor, so a value that exists is valid.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Thresholds {
-    /// σ_target.
-    pub target: f32,
-    /// σ_context.
-    pub context: f32,
+    target: f32,
+    context: f32,
 }
 
 impl Default for Thresholds {
@@ -36,6 +35,27 @@ impl Thresholds {
         target: ScoreParams::PAPER_SIGMA[0],
         context: ScoreParams::PAPER_SIGMA[1],
     };
+
+    /// σ_target and σ_context, refused unless each lies in [0, 1] (named `sigma`).
+    pub fn new(target: f32, context: f32) -> Result<Self> {
+        Self::from_slice("sigma", &[target, context])
+    }
+
+    /// [`Self::new`] for a constant: an invalid pair fails to compile.
+    pub const fn new_const(target: f32, context: f32) -> Self {
+        assert!(target >= 0.0 && target <= 1.0 && context >= 0.0 && context <= 1.0);
+        Self { target, context }
+    }
+
+    /// σ_target.
+    pub fn target(&self) -> f32 {
+        self.target
+    }
+
+    /// σ_context.
+    pub fn context(&self) -> f32 {
+        self.context
+    }
 
     /// As a `--sigma` value is typed: `target,context` (`0.3,0.1`).
     pub fn flag_text(&self) -> String {

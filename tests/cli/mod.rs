@@ -5,6 +5,8 @@
 //! Each demo run is one sparse site on a 12×12 grid with 25×25 patches at d=16 and 2
 //! trials (about a second); the seed-0 run is shared by the tests that only read its outputs.
 
+mod defaults;
+
 use crate::common::{reefscout, tempdir, CONFIGS};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};

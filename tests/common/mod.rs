@@ -1,4 +1,5 @@
-//! Helpers shared by the integration tests: seeded random inputs and temporary directories.
+//! Helpers shared by the integration tests: seeded random inputs, temporary directories, and
+//! the built binary with its `--help` texts.
 
 #![allow(dead_code)]
 
@@ -58,4 +59,53 @@ pub fn normal(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
             ((-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
         })
         .collect()
+}
+
+/// The subcommands `reefscout SUB --help` lists under `Commands:` (not `help`).
+pub fn subcommands(prefix: &[&str]) -> Vec<String> {
+    let mut args = prefix.to_vec();
+    args.push("--help");
+    let o = reefscout(&args);
+    let help = String::from_utf8_lossy(&o.stdout).into_owned();
+    help.lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|c| *c != "help")
+        .map(String::from)
+        .collect()
+}
+
+/// Each `--flag <V> … [default: D]` of a help text, as (flag, D).
+pub fn shown_defaults(help: &str) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut flag: Option<String> = None;
+    for line in help.lines() {
+        let t = line.trim_start();
+        if t.starts_with('-') {
+            flag = t
+                .split([' ', ','])
+                .find(|w| w.starts_with("--"))
+                .filter(|_| t.contains('<'))
+                .map(String::from);
+        }
+        if let (Some(f), Some(at)) = (&flag, t.find("[default: ")) {
+            let rest = &t[at + "[default: ".len()..];
+            out.push((f.clone(), rest[..rest.find(']').unwrap()].to_string()));
+            flag = None;
+        }
+    }
+    out
+}
+
+/// Every command path: each subcommand, then each of its nested ones (`["site", "check"]`).
+pub fn every_command() -> Vec<Vec<String>> {
+    let mut commands = Vec::new();
+    for c in subcommands(&[]) {
+        let nested = subcommands(&[&c]);
+        commands.push(vec![c.clone()]);
+        commands.extend(nested.into_iter().map(|n| vec![c.clone(), n]));
+    }
+    commands
 }

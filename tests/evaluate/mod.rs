@@ -260,7 +260,9 @@ fn a_unit_agrees_with_run_species() {
     let site = generate(&spec).unwrap();
     let mut cfg = SimConfig::new(32);
     cfg.trials = 2;
-    cfg.survey.context.tau = 25;
+    let c = cfg.survey.context;
+    cfg.survey.context =
+        reefscout::survey::context::ContextParams::new(c.k(), c.capacity(), 25).unwrap();
     let hard = hard_substrate_blocks(&site, &cfg).unwrap();
     let run = run_species(&site, 1, &hard, &CpuEngine::default(), &cfg, &|_| {}).unwrap();
     let want = reefscout::report::csv::curves_csv(&run.curves);

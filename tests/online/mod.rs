@@ -11,6 +11,7 @@ use reefscout::sim::{
 };
 use reefscout::site::synthetic::{generate, SiteKind, SyntheticSpec};
 use reefscout::site::{Cell, Grid, Site};
+use reefscout::survey::context::ContextParams;
 use reefscout::survey::planner::{PlanInput, Planner, PlannerKind};
 use reefscout::survey::policy::{Policy, PolicyId, Signal, StuckRule};
 use reefscout::survey::scorer::DirectScorer;
@@ -49,7 +50,7 @@ fn replay(
         clicks.exemplars(&site.store).unwrap(),
         cfg.thresholds,
         key,
-        cfg.survey.context.k,
+        cfg.survey.context.k(),
     )
     .unwrap()
     .with_hard_blocks(hard.to_vec())
@@ -86,8 +87,7 @@ fn one_survey_through_the_direct_scorer_replays_each_lockstep_trial() {
     let site = small_site();
     let mut cfg = SimConfig::new(site.store.dim());
     cfg.trials = 3;
-    cfg.survey.context.k = 10;
-    cfg.survey.context.capacity = 30;
+    cfg.survey.context = ContextParams::new(10, 30, cfg.survey.context.tau()).unwrap();
     // The non-myopic planners replay the same way.
     let extra = [
         "lookahead:target+ec:running",
@@ -172,8 +172,7 @@ fn a_planner_added_in_one_file_runs_in_the_simulator() {
     let site = small_site();
     let mut cfg = SimConfig::new(site.store.dim());
     cfg.trials = 2;
-    cfg.survey.context.k = 10;
-    cfg.survey.context.capacity = 20;
+    cfg.survey.context = ContextParams::new(10, 20, cfg.survey.context.tau()).unwrap();
     let walker = Policy::new(Arc::new(EastThenSouth), Some(Signal::Target), None);
     cfg.policies = vec![Policy::lawnmower(), walker.clone()];
     let hard = hard_substrate_blocks(site, &cfg).unwrap();

@@ -491,52 +491,9 @@ fn size_flags_whose_buffers_cannot_fit_in_memory_are_refused_before_any_work() {
     }
 }
 
-/// The subcommands `reefscout SUB --help` lists under `Commands:` (not `help`).
-fn subcommands(prefix: &[&str]) -> Vec<String> {
-    let mut args = prefix.to_vec();
-    args.push("--help");
-    let o = reefscout(&args);
-    let help = String::from_utf8_lossy(&o.stdout).into_owned();
-    help.lines()
-        .skip_while(|l| !l.starts_with("Commands:"))
-        .skip(1)
-        .take_while(|l| l.starts_with("  "))
-        .filter_map(|l| l.split_whitespace().next())
-        .filter(|c| *c != "help")
-        .map(String::from)
-        .collect()
-}
-
-/// Each `--flag <V> … [default: D]` of a help text, as (flag, D).
-fn shown_defaults(help: &str) -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    let mut flag: Option<String> = None;
-    for line in help.lines() {
-        let t = line.trim_start();
-        if t.starts_with('-') {
-            flag = t
-                .split([' ', ','])
-                .find(|w| w.starts_with("--"))
-                .filter(|_| t.contains('<'))
-                .map(String::from);
-        }
-        if let (Some(f), Some(at)) = (&flag, t.find("[default: ")) {
-            let rest = &t[at + "[default: ".len()..];
-            out.push((f.clone(), rest[..rest.find(']').unwrap()].to_string()));
-            flag = None;
-        }
-    }
-    out
-}
-
 #[test]
 fn every_default_that_help_shows_parses_back_on_every_command() {
-    let mut commands: Vec<Vec<String>> = Vec::new();
-    for c in subcommands(&[]) {
-        let nested = subcommands(&[&c]);
-        commands.push(vec![c.clone()]);
-        commands.extend(nested.into_iter().map(|n| vec![c.clone(), n]));
-    }
+    let commands = crate::common::every_command();
     assert!(commands.len() >= 11, "{commands:?}");
     // The control: a value the parser refuses fails even beside `--help`.
     assert!(!reefscout(&["simulate", "--trials", "abc", "--help"])
@@ -547,7 +504,7 @@ fn every_default_that_help_shows_parses_back_on_every_command() {
         let mut args: Vec<&str> = cmd.iter().map(String::as_str).collect();
         args.push("--help");
         let help = String::from_utf8_lossy(&reefscout(&args).stdout).into_owned();
-        for (flag, value) in shown_defaults(&help) {
+        for (flag, value) in crate::common::shown_defaults(&help) {
             // The value is parsed before `--help` is acted on: a default the parser does
             // not take back is an error here.
             let mut argv: Vec<&str> = cmd.iter().map(String::as_str).collect();

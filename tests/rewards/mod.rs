@@ -668,12 +668,10 @@ fn run_species_refuses_bad_configs() {
     let mut zero = small_cfg(0, 0);
     zero.trials = 0;
     assert!(run_species(&site, 0, &hard, &e, &zero, &|_| {}).is_err());
-    let mut sigma = small_cfg(2, 0);
-    sigma.thresholds.context = 1.5;
-    assert!(run_species(&site, 0, &hard, &e, &sigma, &|_| {}).is_err());
-    let mut k = small_cfg(2, 0);
-    k.survey.context.capacity = 30;
-    assert!(run_species(&site, 0, &hard, &e, &k, &|_| {}).is_err());
+    // Thresholds and buffer sizes out of range cannot be built.
+    assert!(reefscout::survey::scorer::Thresholds::new(0.3, 1.5).is_err());
+    let c = small_cfg(2, 0).survey.context;
+    assert!(reefscout::survey::context::ContextParams::new(c.k(), 30, c.tau()).is_err());
     let mut none = small_cfg(2, 0);
     none.policies.clear();
     assert!(run_species(&site, 0, &hard, &e, &none, &|_| {}).is_err());

@@ -18,11 +18,7 @@ fn bank_rows(image: usize, q: usize) -> [f32; 3] {
 
 #[test]
 fn context_buffer_is_a_bounded_fifo_of_samples() {
-    let p = ContextParams {
-        k: 2,
-        capacity: 6,
-        tau: 5,
-    };
+    let p = ContextParams::new(2, 6, 5).unwrap();
     let mut buf = ContextBuffer::new(&p, 0);
     assert_eq!((buf.len(), buf.capacity()), (1, 3));
     assert_eq!(buf.live(), vec![0]);
@@ -94,25 +90,12 @@ fn sample_bank_draws_the_first_k_non_target_patches_in_the_image_order() {
 
 #[test]
 fn context_params_validate() {
-    assert!(ContextParams::default().validate().is_ok());
-    let zero_k = ContextParams {
-        k: 0,
-        ..ContextParams::default()
-    };
-    assert!(zero_k.validate().is_err());
-    let small = ContextParams {
-        k: 25,
-        capacity: 24,
-        tau: 5,
-    };
-    let err = small.validate().unwrap_err().to_string();
+    let d = ContextParams::default();
+    assert!(ContextParams::new(d.k(), d.capacity(), d.tau()).is_ok());
+    assert!(ContextParams::new(0, d.capacity(), d.tau()).is_err());
+    let err = ContextParams::new(25, 24, 5).unwrap_err().to_string();
     assert!(err.contains("capacity"), "{err}");
-    let equal = ContextParams {
-        k: 25,
-        capacity: 25,
-        tau: 0,
-    };
-    assert!(equal.validate().is_ok());
+    assert!(ContextParams::new(25, 25, 0).is_ok());
 }
 
 /// Up to `k` distinct non-target patches, uniformly without replacement: the sample rule
@@ -297,8 +280,7 @@ fn simulated_clicks_respect_richest_one_and_fail_without_coverage() {
 fn small_run_setup() -> (&'static Site, reefscout::sim::SimConfig, Vec<u32>) {
     let site = small_site();
     let mut cfg = reefscout::sim::SimConfig::new(site.store.dim());
-    cfg.survey.context.k = 10;
-    cfg.survey.context.capacity = 20;
+    cfg.survey.context = ContextParams::new(10, 20, cfg.survey.context.tau()).unwrap();
     let hard = reefscout::sim::hard_substrate_blocks(site, &cfg).unwrap();
     (site, cfg, hard)
 }
@@ -322,7 +304,7 @@ fn cell_maps_match_the_reference_on_each_candidate_centre_block() {
         let sample: Vec<usize> = run.context_sample.iter().map(|&p| p as usize).collect();
         assert_eq!(
             sample.len(),
-            cfg.survey.context.k,
+            cfg.survey.context.k(),
             "{species}: sample of K patches"
         );
         let context_rows = rows(run.clicks.image, &sample);
@@ -420,7 +402,8 @@ fn a_short_initial_context_sample_is_reported() {
     let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
     assert_eq!(run.context_sample.len(), 10);
     assert!(run.short_sample_notice(10).is_none());
-    cfg.thresholds.target = 0.0;
+    cfg.thresholds =
+        reefscout::survey::scorer::Thresholds::new(0.0, cfg.thresholds.context()).unwrap();
     let run = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
     assert!(run.context_sample.len() < 10, "{:?}", run.context_sample);
     let notice = run.short_sample_notice(10).expect("a notice");
@@ -432,22 +415,14 @@ fn a_short_initial_context_sample_is_reported() {
 
 #[test]
 fn a_buffer_keeping_the_initial_sample_evicts_the_oldest_after_it() {
-    let p = ContextParams {
-        k: 2,
-        capacity: 6,
-        tau: 5,
-    };
+    let p = ContextParams::new(2, 6, 5).unwrap();
     let mut buf = ContextBuffer::new(&p, 0).keeping_initial();
     assert_eq!((buf.push(1), buf.push(2)), (None, None));
     assert_eq!(buf.push(3), Some(1));
     assert_eq!(buf.push(4), Some(2));
     assert_eq!(buf.live(), vec![0, 3, 4]);
     // M = K: the initial sample fills the buffer and stays.
-    let one = ContextParams {
-        k: 2,
-        capacity: 2,
-        tau: 5,
-    };
+    let one = ContextParams::new(2, 2, 5).unwrap();
     let mut buf = ContextBuffer::new(&one, 7).keeping_initial();
     assert_eq!(buf.push(8), Some(8));
     assert_eq!(buf.live(), vec![7]);
@@ -519,11 +494,7 @@ fn study_buffer_variants_follow_their_rules_and_the_default_is_the_papers() {
         cell_m: 1.0,
     };
     let params = SurveyParams {
-        context: ContextParams {
-            k: 1,
-            capacity: 3,
-            tau: 5,
-        },
+        context: ContextParams::new(1, 3, 5).unwrap(),
         ..SurveyParams::default()
     };
     let here = reefscout::site::Cell { row: 0, col: 0 };

@@ -218,11 +218,7 @@ pub fn run_unit(
         &[unit.sigma_target as f32, unit.sigma_context as f32],
     )?;
     cfg.epsilon = ScoreParams::epsilon_for_dim(site.store.dim());
-    cfg.survey.context = ContextParams {
-        k: unit.k,
-        capacity: unit.capacity,
-        tau: unit.tau,
-    };
+    cfg.survey.context = ContextParams::new(unit.k, unit.capacity, unit.tau)?;
     cfg.given_clicks = Some(clicks);
     let mut run = run_species(site, species, &src.hard, engine, &cfg, progress)?;
     run.site = unit.site.clone();
