@@ -1,5 +1,7 @@
 //! The command line: clap subcommands parsed and validated into typed configs before any
-//! work starts. Each subcommand lives in its own module and returns `anyhow::Result`.
+//! work starts. Each subcommand lives in its own module and returns `anyhow::Result`; the
+//! flags several share live in [`args`], and no command module imports another. Every
+//! default comes from the library module that owns the idea.
 
 pub mod args;
 pub mod bench;

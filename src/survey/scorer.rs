@@ -57,6 +57,12 @@ impl Thresholds {
         self.context
     }
 
+    /// `[σ_target, σ_context]` as the f64 of their shortest decimals (0.3, not
+    /// 0.30000001192092896), for settings kept in f64 and printed, like an experiment's sweep.
+    pub fn decimal_f64(&self) -> [f64; 2] {
+        [self.target, self.context].map(|s| s.to_string().parse().expect("a float's decimal"))
+    }
+
     /// As a `--sigma` value is typed: `target,context` (`0.3,0.1`).
     pub fn flag_text(&self) -> String {
         format!("{},{}", self.target, self.context)
@@ -280,5 +286,18 @@ impl Scorer for DirectScorer<'_> {
             .as_ref()?
             .get(image * BLOCKS..(image + 1) * BLOCKS)?;
         row.try_into().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_thresholds_read_as_typed() {
+        assert_eq!(Thresholds::PAPER.decimal_f64(), [0.3, 0.1]);
+        assert_eq!(Thresholds::PAPER.flag_text(), "0.3,0.1");
+        assert!(Thresholds::new(0.3, 1.5).is_err());
+        assert_eq!(Thresholds::default(), Thresholds::new(0.3, 0.1).unwrap());
     }
 }

@@ -1,6 +1,7 @@
 //! `reefscout demo` end to end through the built binary: determinism of `curves.csv` for a
 //! seed, its exact header, rows and names, `summary.json` and the PNGs, and one-line errors
-//! without a backtrace or a `summary.json` on bad input.
+//! without a backtrace or a `summary.json` on bad input; [`defaults`] checks every command's
+//! `--help` defaults against the library's.
 //!
 //! Each demo run is one sparse site on a 12×12 grid with 25×25 patches at d=16 and 2
 //! trials (about a second); the seed-0 run is shared by the tests that only read its outputs.
