@@ -4,7 +4,8 @@
 //!
 //! `cargo run --release --example online_vehicle -- SITE_DIR CLICKS.json [STEPS]`
 
-use reefscout::experiment::online::{OnlineConfig, OnlineSession, OnlineSite};
+use reefscout::experiment::online::{OnlineConfig, OnlineSession};
+use reefscout::experiment::source::SiteLayout;
 use reefscout::score::backend::{make_engine, BackendChoice};
 use reefscout::survey::policy::parse_policy;
 use reefscout::survey::scorer::Thresholds;
@@ -17,7 +18,7 @@ fn main() -> reefscout::Result<()> {
         std::process::exit(2);
     };
     let steps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(20);
-    let site = OnlineSite::load(site.as_ref())?;
+    let site = SiteLayout::load(site.as_ref())?;
     let (engine, _) = make_engine(BackendChoice::Cpu)?;
     let cfg = OnlineConfig {
         site: site.dir.dir.clone(),

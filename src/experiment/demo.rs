@@ -89,9 +89,9 @@ impl DemoEdits {
         spec.stuck = self.stuck;
         spec.backend = self.backend;
         spec.cache_bytes = self.cache_bytes;
-        spec.sweep.k = vec![self.context.k];
-        spec.sweep.capacity = vec![self.context.capacity];
-        spec.sweep.tau = vec![self.context.tau];
+        spec.sweep.k = vec![self.context.k()];
+        spec.sweep.capacity = vec![self.context.capacity()];
+        spec.sweep.tau = vec![self.context.tau()];
         let template = spec
             .sites
             .iter()

@@ -5,14 +5,12 @@
 //! It needs no ground truth.
 
 use super::clicks::read_clicks;
+use super::source::SiteLayout;
 use crate::embed::onnx::Model;
 use crate::embed::preprocess::{preprocess_file, PATCH_SIZE};
 use crate::score::ScoreEngine;
 use crate::sim::{initial_sample, start_cell};
-use crate::site::manifest::SiteDir;
 use crate::site::Cell;
-use crate::store::file::StoreFile;
-use crate::store::PatchStore;
 use crate::survey::policy::Policy;
 use crate::survey::scorer::{DirectScorer, Thresholds};
 use crate::survey::{Survey, SurveyParams};
@@ -38,27 +36,6 @@ pub struct OnlineConfig {
     pub start: Option<Cell>,
     pub thresholds: Thresholds,
     pub survey: SurveyParams,
-}
-
-/// A site directory with its store in camera order, ground truth not needed.
-pub struct OnlineSite {
-    pub dir: SiteDir,
-    pub store: StoreFile,
-    pub patches: PatchStore,
-}
-
-impl OnlineSite {
-    pub fn load(dir: &Path) -> Result<Self> {
-        let site = SiteDir::load_layout(dir)?;
-        let store = StoreFile::open(&site.store_path)?;
-        let order = site.store_order(&store.meta().job.images, &site.store_path)?;
-        let patches = store.patch_store(&order)?;
-        Ok(Self {
-            dir: site,
-            store,
-            patches,
-        })
-    }
 }
 
 /// One line of input.
@@ -96,7 +73,7 @@ pub struct StepTiming {
 
 /// A running vehicle session.
 pub struct OnlineSession<'a> {
-    site: &'a OnlineSite,
+    site: &'a SiteLayout,
     survey: Survey,
     scorer: DirectScorer<'a>,
     model: Option<Model>,
@@ -108,7 +85,7 @@ pub struct OnlineSession<'a> {
 impl<'a> OnlineSession<'a> {
     /// Reads the clicks, draws the initial sample and places the vehicle at its start.
     pub fn new(
-        site: &'a OnlineSite,
+        site: &'a SiteLayout,
         engine: &'a dyn ScoreEngine,
         cfg: &OnlineConfig,
     ) -> Result<Self> {
@@ -127,7 +104,7 @@ impl<'a> OnlineSession<'a> {
             target,
             cfg.thresholds,
             key,
-            cfg.survey.context.k,
+            cfg.survey.context.k(),
         )?;
         let initial = initial_sample(&mut scorer, &clicks)?;
         let grid = site.dir.grid;

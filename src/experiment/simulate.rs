@@ -6,7 +6,7 @@ use super::evaluate::run_unit;
 use super::outputs::{begin_folder, write_run_outputs};
 use super::runner::{FlatRun, SiteRun};
 use super::source::{load_site, LoadedSite, LoadedSource};
-use super::spec::{sigma_decimal, ExperimentSpec, PolicySet, SiteSource, SiteSpec, Sweep};
+use super::spec::{ExperimentSpec, PolicySet, SiteSource, SiteSpec, Sweep};
 use super::summary::Summary;
 use crate::report::record::Unit;
 use crate::score::{ScoreEngine, ScoreParams};
@@ -148,11 +148,11 @@ pub fn spec(cfg: &SimulateConfig, prepared: &Prepared) -> ExperimentSpec {
             species_lines: Vec::new(),
         }],
         sweep: Sweep {
-            sigma_target: vec![sigma_decimal(sim.thresholds.target)],
-            sigma_context: vec![sigma_decimal(sim.thresholds.context)],
-            tau: vec![sim.survey.context.tau],
-            k: vec![sim.survey.context.k],
-            capacity: vec![sim.survey.context.capacity],
+            sigma_target: vec![sim.thresholds.decimal_f64()[0]],
+            sigma_context: vec![sim.thresholds.decimal_f64()[1]],
+            tau: vec![sim.survey.context.tau()],
+            k: vec![sim.survey.context.k()],
+            capacity: vec![sim.survey.context.capacity()],
         },
         planners: Default::default(),
         path: cfg.site.join(crate::site::manifest::SITE_TOML),

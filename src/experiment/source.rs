@@ -67,6 +67,28 @@ pub fn load_site(dir: &Path) -> Result<LoadedSite> {
     })
 }
 
+/// A site directory with its store in camera order, ground truth not needed: what the
+/// vehicle has on a new reef.
+pub struct SiteLayout {
+    pub dir: SiteDir,
+    pub store: StoreFile,
+    pub patches: crate::store::PatchStore,
+}
+
+impl SiteLayout {
+    pub fn load(dir: &Path) -> Result<Self> {
+        let site = SiteDir::load_layout(dir)?;
+        let store = StoreFile::open(&site.store_path)?;
+        let order = site.store_order(&store.meta().job.images, &site.store_path)?;
+        let patches = store.patch_store(&order)?;
+        Ok(Self {
+            dir: site,
+            store,
+            patches,
+        })
+    }
+}
+
 /// A site ready for its units: the site, its hard-substrate counts and what identifies it.
 pub struct LoadedSource {
     pub site: Site,

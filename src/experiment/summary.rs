@@ -12,7 +12,6 @@ use crate::sim::clicks::ClickParams;
 use crate::sim::curves::{RewardCurve, TABLE_TIMES};
 use crate::sim::{RunStats, SpeciesRun};
 use crate::survey::clicks::Clicks;
-use crate::survey::context::ContextParams;
 use crate::survey::policy::{SignalWeights, StuckRule};
 use std::collections::BTreeMap;
 
@@ -30,13 +29,21 @@ pub struct Summary {
     pub wall_s: f64,
     pub seed: u64,
     pub trials: usize,
-    pub context: ContextParams,
+    pub context: BufferSummary,
     pub clicks: ClickParams,
     pub weights: SignalWeights,
     pub stuck: StuckRule,
     /// Every `[[site]]` in order: its σ and its source's identity, or why it was skipped.
     pub sites: Vec<serde_json::Value>,
     pub runs: Vec<RunSummary>,
+}
+
+/// The context buffer's K, M and τ (the first of each sweep list).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct BufferSummary {
+    pub k: usize,
+    pub capacity: usize,
+    pub tau: u32,
 }
 
 /// One site and species.
@@ -129,7 +136,7 @@ impl Summary {
             wall_s: run.wall_s,
             seed: spec.seed,
             trials: spec.trials,
-            context: ContextParams {
+            context: BufferSummary {
                 k: spec.sweep.k[0],
                 capacity: spec.sweep.capacity[0],
                 tau: spec.sweep.tau[0],

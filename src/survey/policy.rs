@@ -84,9 +84,10 @@ impl Default for SignalWeights {
 }
 
 /// What the greedy policy does when it is boxed in by visited cells.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 pub enum StuckRule {
     /// A seeded random step to any in-grid neighbour (default).
+    #[default]
     RandomStep,
     /// One step toward the nearest unvisited cell (Chebyshev distance, lowest index on ties).
     NearestUnvisited,
@@ -297,6 +298,10 @@ fn parse_item(item: &str) -> Result<Vec<Policy>> {
         .map(|context| Policy::new(planner.clone(), Some(signal), context))
         .collect())
 }
+
+/// The vehicle's policy unless told otherwise (`online --policy`), in `--policies` syntax:
+/// the paper's method.
+pub const VEHICLE_POLICY: &str = "target+ec:running";
 
 /// Parses exactly one policy (such as `online --policy`); `flag` names it in errors.
 pub fn parse_policy(flag: &str, item: &str) -> Result<Policy> {

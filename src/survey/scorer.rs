@@ -13,21 +13,60 @@ use crate::{Error, Result};
 use std::collections::HashMap;
 use std::sync::Arc;
 
-/// The survey's two thresholds (Eq. 6).
+/// The survey's two thresholds (Eq. 6), each in [0, 1]: built only through a checking
+/// constructor, so a value that exists is valid.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Thresholds {
-    /// σ_target (the paper: 0.3).
-    pub target: f32,
-    /// σ_context (the paper: 0.1).
-    pub context: f32,
+    target: f32,
+    context: f32,
+}
+
+impl Default for Thresholds {
+    /// [`Thresholds::PAPER`].
+    fn default() -> Self {
+        Self::PAPER
+    }
 }
 
 impl Thresholds {
-    /// The paper's thresholds for DINOv2.
+    /// The paper's thresholds for DINOv2 ([`ScoreParams::PAPER_SIGMA`]): the default of every
+    /// command's `--sigma` and of an experiment's sweep.
     pub const PAPER: Thresholds = Thresholds {
-        target: 0.3,
-        context: 0.1,
+        target: ScoreParams::PAPER_SIGMA[0],
+        context: ScoreParams::PAPER_SIGMA[1],
     };
+
+    /// σ_target and σ_context, refused unless each lies in [0, 1] (named `sigma`).
+    pub fn new(target: f32, context: f32) -> Result<Self> {
+        Self::from_slice("sigma", &[target, context])
+    }
+
+    /// [`Self::new`] for a constant: an invalid pair fails to compile.
+    pub const fn new_const(target: f32, context: f32) -> Self {
+        assert!(target >= 0.0 && target <= 1.0 && context >= 0.0 && context <= 1.0);
+        Self { target, context }
+    }
+
+    /// σ_target.
+    pub fn target(&self) -> f32 {
+        self.target
+    }
+
+    /// σ_context.
+    pub fn context(&self) -> f32 {
+        self.context
+    }
+
+    /// `[σ_target, σ_context]` as the f64 of their shortest decimals (0.3, not
+    /// 0.30000001192092896), for settings kept in f64 and printed, like an experiment's sweep.
+    pub fn decimal_f64(&self) -> [f64; 2] {
+        [self.target, self.context].map(|s| s.to_string().parse().expect("a float's decimal"))
+    }
+
+    /// As a `--sigma` value is typed: `target,context` (`0.3,0.1`).
+    pub fn flag_text(&self) -> String {
+        format!("{},{}", self.target, self.context)
+    }
 
     /// In class order, as the engine takes them.
     pub fn as_vec(&self) -> Vec<f32> {
@@ -247,5 +286,18 @@ impl Scorer for DirectScorer<'_> {
             .as_ref()?
             .get(image * BLOCKS..(image + 1) * BLOCKS)?;
         row.try_into().ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_thresholds_read_as_typed() {
+        assert_eq!(Thresholds::PAPER.decimal_f64(), [0.3, 0.1]);
+        assert_eq!(Thresholds::PAPER.flag_text(), "0.3,0.1");
+        assert!(Thresholds::new(0.3, 1.5).is_err());
+        assert_eq!(Thresholds::default(), Thresholds::new(0.3, 0.1).unwrap());
     }
 }

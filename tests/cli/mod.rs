@@ -1,9 +1,12 @@
 //! `reefscout demo` end to end through the built binary: determinism of `curves.csv` for a
 //! seed, its exact header, rows and names, `summary.json` and the PNGs, and one-line errors
-//! without a backtrace or a `summary.json` on bad input.
+//! without a backtrace or a `summary.json` on bad input; [`defaults`] checks every command's
+//! `--help` defaults against the library's.
 //!
 //! Each demo run is one sparse site on a 12×12 grid with 25×25 patches at d=16 and 2
 //! trials (about a second); the seed-0 run is shared by the tests that only read its outputs.
+
+mod defaults;
 
 use crate::common::{reefscout, tempdir, CONFIGS};
 use std::collections::{BTreeMap, BTreeSet};
@@ -334,10 +337,13 @@ fn evaluate_on_the_demo_preset_gives_the_demos_curves() {
     for (from, to) in [
         ("trials = 15", "trials = 2"),
         (
-            "[[site]]\nname = \"uniform\"\nsynthetic = \"uniform\"\ndim = 384\n\n",
+            "[[site]]\nname = \"uniform\"\nsynthetic = \"uniform\"\n\n",
             "",
         ),
-        ("dim = 384", "dim = 16\ngrid = 12\npatch_side = 25"),
+        (
+            "synthetic = \"sparse\"\n",
+            "synthetic = \"sparse\"\ndim = 16\ngrid = 12\npatch_side = 25\n",
+        ),
     ] {
         assert!(text.contains(from), "experiments/demo.toml lacks {from:?}");
         text = text.replacen(from, to, 1);

@@ -13,17 +13,14 @@ mod sweep;
 
 pub use planners::Planners;
 pub use policies::PolicySet;
-pub use sites::{SiteSource, SiteSpec, SYNTHETIC_DIM, SYNTHETIC_GRID, SYNTHETIC_PATCH_SIDE};
-pub use sweep::{sigma_decimal, Sweep};
+pub use sites::{SiteSource, SiteSpec, RENDERED_GRID, RENDERED_IMAGE_PX, RENDERED_SITE_M};
+pub use sweep::Sweep;
 
 use crate::score::backend::BackendChoice;
 use crate::survey::policy::{Policy, StuckRule};
 use crate::{Error, Result};
 use raw::Ctx;
 use std::path::{Path, PathBuf};
-
-/// Greedy trials per policy where the file gives none (the paper's 100).
-pub const DEFAULT_TRIALS: usize = 100;
 
 /// A parsed, validated experiment file.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,7 +68,7 @@ impl ExperimentSpec {
             Some(v) if *v.get_ref() == 0 => Err(cx.err(&v.span(), key, "must be ≥ 1")),
             v => Ok(v.map_or(default, |v| v.into_inner())),
         };
-        let trials = at_least_one(toml.trials, "trials", DEFAULT_TRIALS)?;
+        let trials = at_least_one(toml.trials, "trials", crate::sim::SimConfig::PAPER_TRIALS)?;
         let initial_images = at_least_one(toml.initial_images, "initial_images", 1)?;
         let backend = policies::backend(&cx, toml.backend)?;
         let stuck = policies::stuck(&cx, toml.stuck)?;

@@ -2,16 +2,15 @@
 //! clicks files, where simulated initial images may lie, and a site's own σ.
 
 use super::raw::{Ctx, SiteToml};
-use crate::site::synthetic::SiteKind;
+use crate::site::synthetic::{SiteKind, SyntheticSpec, VIT_S_DIM};
 use crate::Result;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use toml::Spanned;
 
-/// Defaults of a synthetic `[[site]]`: the paper's geometry at ViT-S's dimension.
-pub const SYNTHETIC_DIM: usize = 384;
-pub const SYNTHETIC_GRID: usize = 30;
-pub const SYNTHETIC_PATCH_SIDE: usize = 37;
+/// A synthetic `[[site]]` defaults to the paper's geometry at ViT-S's dimension
+/// (`VIT_S_DIM`, `SyntheticSpec::DEFAULT_GRID`, `DEFAULT_PATCH_SIDE`).
+///
 /// Defaults of a rendered `[[site]]`: 15×15 cells over 10 m at 252 px (18×18 patches of the
 /// descriptor model), small enough to render, embed and replay in seconds.
 pub const RENDERED_GRID: usize = 15;
@@ -175,14 +174,14 @@ fn source(
             Ok(SiteSource::Synthetic {
                 kind: kind(cx, s.synthetic.as_ref().expect("given"), "site.synthetic")?,
                 seed,
-                dim: at_least(cx, &s.dim, "site.dim", 1, SYNTHETIC_DIM)?,
-                grid: at_least(cx, &s.grid, "site.grid", 3, SYNTHETIC_GRID)?,
+                dim: at_least(cx, &s.dim, "site.dim", 1, VIT_S_DIM)?,
+                grid: at_least(cx, &s.grid, "site.grid", 3, SyntheticSpec::DEFAULT_GRID)?,
                 patch_side: at_least(
                     cx,
                     &s.patch_side,
                     "site.patch_side",
                     3,
-                    SYNTHETIC_PATCH_SIDE,
+                    SyntheticSpec::DEFAULT_PATCH_SIDE,
                 )?,
             })
         }

@@ -1,5 +1,5 @@
 //! The `[sweep]` table: every list non-empty, each value in its range, defaults from the
-//! library's own ([`Thresholds::PAPER`], [`ContextParams::default`]).
+//! library's own ([`Thresholds::PAPER`], `ContextParams::DEFAULT_*`).
 
 use super::raw::{Ctx, SweepToml};
 use crate::survey::context::ContextParams;
@@ -17,20 +17,16 @@ pub struct Sweep {
 }
 
 pub(super) fn sweep(cx: &Ctx<'_>, sw: SweepToml) -> Result<Sweep> {
-    let (sigma, context) = (Thresholds::PAPER, ContextParams::default());
-    let (sigma_target, st_span) = cx.list_or(
-        sw.sigma_target,
-        "sweep.sigma_target",
-        sigma_decimal(sigma.target),
+    let [target, context] = Thresholds::PAPER.decimal_f64();
+    let (sigma_target, st_span) = cx.list_or(sw.sigma_target, "sweep.sigma_target", target)?;
+    let (sigma_context, sc_span) = cx.list_or(sw.sigma_context, "sweep.sigma_context", context)?;
+    let (tau, _) = cx.list_or(sw.tau, "sweep.tau", ContextParams::DEFAULT_TAU)?;
+    let (k, k_span) = cx.list_or(sw.k, "sweep.k", ContextParams::DEFAULT_K)?;
+    let (capacity, cap_span) = cx.list_or(
+        sw.capacity,
+        "sweep.capacity",
+        ContextParams::DEFAULT_CAPACITY,
     )?;
-    let (sigma_context, sc_span) = cx.list_or(
-        sw.sigma_context,
-        "sweep.sigma_context",
-        sigma_decimal(sigma.context),
-    )?;
-    let (tau, _) = cx.list_or(sw.tau, "sweep.tau", context.tau)?;
-    let (k, k_span) = cx.list_or(sw.k, "sweep.k", context.k)?;
-    let (capacity, cap_span) = cx.list_or(sw.capacity, "sweep.capacity", context.capacity)?;
     for (values, span, key) in [
         (&sigma_target, &st_span, "sweep.sigma_target"),
         (&sigma_context, &sc_span, "sweep.sigma_context"),
@@ -60,10 +56,4 @@ pub(super) fn sweep(cx: &Ctx<'_>, sw: SweepToml) -> Result<Sweep> {
         k,
         capacity,
     })
-}
-
-/// The f64 of an f32 threshold's shortest decimal (0.3, not 0.30000001192092896), as the
-/// file would write it: unit ids and `results.csv` print it.
-pub fn sigma_decimal(x: f32) -> f64 {
-    x.to_string().parse().expect("an f32 prints as a decimal")
 }
