@@ -1,26 +1,23 @@
-//! Why EC collapses under the Running buffer (issue 10; `docs/studies.md`). It replays the
-//! simulator's trials on one synthetic site exactly as `sim::run_species` does (the same
-//! clicks, initial sample, start cells, random streams and `PairCache`), so its curves
-//! equal `evaluate`'s, and records what the survey cannot see: for every push, whether its
-//! image holds the target in ground truth; what the buffer holds over a trial (source
-//! images, the initial sample, the habitats of its patches); and how flat the EC counts of
-//! the 8 neighbours are at each step. Ground truth is read here only, never in `survey`.
+//! Why EC collapses under the Running buffer (`docs/studies.md`). It watches
+//! `sim::run_species` on one synthetic site through a [`RunObserver`], so its curves are
+//! `evaluate`'s, and records what the survey cannot see: for every push, whether its image
+//! holds the target in ground truth; what the buffer holds over a trial (source images, the
+//! initial sample, the habitats of its patches); and how flat the EC counts of the 8
+//! neighbours are at each step. Ground truth is read here only, never in `survey`.
 //!
 //! `cargo run --release --example ec_collapse -- [--site sparse] [--trials 100] [--seed 0]
 //!  [--tau 5] [--species NAME] [--policies ec:fixed,ec:running,…]`
 
 use reefscout::score::backend::{make_engine, BackendChoice};
-use reefscout::sim::clicks::simulate_clicks;
-use reefscout::sim::pairs::PairCache;
-use reefscout::sim::{
-    hard_substrate_blocks, initial_sample, species_key, start_cell, summarise, SimConfig,
-};
+use reefscout::sim::observer::{RunObserver, RunStart, TrialStep};
+use reefscout::sim::{hard_substrate_blocks, run_species_observed, SimConfig};
 use reefscout::site::synthetic::{generate, GroundPlan, Habitat, SiteKind, SyntheticSpec};
 use reefscout::site::Site;
 use reefscout::survey::context::SampleId;
 use reefscout::survey::planner::SPLIT;
-use reefscout::survey::policy::{parse_policies, Policy};
-use reefscout::survey::Survey;
+use reefscout::survey::policy::{parse_policies, Policy, SignalWeights};
+use reefscout::survey::Seen;
+use std::collections::HashSet;
 
 /// Steps at which the buffer is described (t = 0, 10, 25, 40, 100 % of a 900-step budget).
 const SNAPSHOT_PCT: [usize; 5] = [0, 10, 25, 40, 100];
@@ -125,6 +122,140 @@ struct Snap {
     patches: usize,
 }
 
+/// One trial's record, kept apart so sums over trials add in trial order.
+#[derive(Default)]
+struct TrialLog {
+    sampled: HashSet<usize>,
+    evicted: Option<usize>,
+    /// Per step with in-grid neighbours: EC max−min, normalised entropy, mean.
+    flat: Vec<(f64, f64, f64)>,
+}
+
+/// Watches one species' run: integer counts per policy as they come, flatness per trial.
+struct Watch<'a> {
+    site: &'a Site,
+    plan: &'a GroundPlan,
+    species: usize,
+    weights: SignalWeights,
+    snap_steps: &'a [usize],
+    initial: Option<SampleId>,
+    /// Per policy, and per trial in run order.
+    tally: Vec<Tally>,
+    logs: Vec<TrialLog>,
+    policy_of: Vec<usize>,
+}
+
+impl RunObserver for Watch<'_> {
+    fn started(&mut self, run: &RunStart<'_>) {
+        self.initial = Some(run.initial);
+        self.policy_of = run.trials.iter().map(|t| t.info.policy_index).collect();
+        self.logs = run.trials.iter().map(|_| TrialLog::default()).collect();
+    }
+
+    fn visited(&mut self, at: &TrialStep<'_>, _gain: f64) {
+        let Some(s) = self.snap_steps.iter().position(|&x| x == at.step) else {
+            return;
+        };
+        let live = at.state.survey.live();
+        let sn = &mut self.tally[at.state.info.policy_index].snap[s];
+        sn.trials += 1;
+        sn.len += live.len();
+        sn.initial_live += self.initial.is_some_and(|i| live.contains(&i)) as usize;
+        let mut images: Vec<usize> = Vec::new();
+        for &id in &live {
+            let (img, picks) = at.samples.patches(id);
+            if !images.contains(&img) {
+                images.push(img);
+                sn.true_sources += (truth(self.site, img, self.species).0 > 0) as usize;
+            }
+            for &q in picks {
+                sn.habitats[habitat(self.site, self.plan, img, q as usize)] += 1;
+                sn.patches += 1;
+            }
+        }
+        sn.distinct += images.len();
+    }
+
+    fn recorded(&mut self, at: &TrialStep<'_>, image: usize, seen: &Seen) {
+        let survey = at.state.survey;
+        let grid = survey.grid();
+        let here = at.cell;
+        let log = &mut self.logs[at.index];
+        let tally = &mut self.tally[at.state.info.policy_index];
+        if log.evicted.is_none() && !self.initial.is_some_and(|i| survey.live().contains(&i)) {
+            log.evicted = Some(at.step);
+        }
+        if seen.pushed {
+            tally.pushes += 1;
+            let (tp, cover) = truth(self.site, image, self.species);
+            match (tp > 0, cover > 0.0) {
+                (true, _) => tally.push_true += 1,
+                (false, true) => tally.push_marginal += 1,
+                _ => tally.push_false += 1,
+            }
+            tally.push_repeat += !log.sampled.insert(image) as usize;
+        }
+        // Flatness of the EC counts over the in-grid neighbours.
+        let ec: Vec<f64> = grid
+            .neighbours(here)
+            .map(|(_, r, s)| seen.blocks[r * SPLIT + s][1] as f64)
+            .collect();
+        if !ec.is_empty() {
+            let (lo, hi) = ec
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                    (l.min(v), h.max(v))
+                });
+            let sum: f64 = ec.iter().sum();
+            let entropy = if sum > 0.0 && ec.len() > 1 {
+                -ec.iter()
+                    .filter(|&&v| v > 0.0)
+                    .map(|&v| (v / sum) * (v / sum).ln())
+                    .sum::<f64>()
+                    / (ec.len() as f64).ln()
+            } else {
+                0.0
+            };
+            tally.steps += 1;
+            log.flat.push((hi - lo, entropy, sum / ec.len() as f64));
+        }
+        // How the planner's move was decided (greedy: by the policy's values).
+        let signal = at.state.info.policy.signal.expect("signal policies only");
+        let vals: Vec<f64> = grid
+            .neighbours(here)
+            .filter(|(n, _, _)| !survey.is_visited(*n))
+            .map(|(_, r, s)| {
+                let [t, c] = seen.blocks[r * SPLIT + s];
+                signal.value(t, c, 0, self.weights)
+            })
+            .collect();
+        let best = vals.iter().copied().fold(0.0, f64::max);
+        match vals.iter().filter(|&&v| v == best && v > 0.0).count() {
+            0 => tally.random += 1,
+            1 => tally.unique += 1,
+            _ => tally.tie += 1,
+        }
+    }
+}
+
+impl Watch<'_> {
+    /// Folds the per-trial records into each policy's tally, in trial order.
+    fn finish(mut self) -> Vec<Tally> {
+        for (log, &pi) in self.logs.iter().zip(&self.policy_of) {
+            let tally = &mut self.tally[pi];
+            for &(range, entropy, mean) in &log.flat {
+                tally.range_sum += range;
+                tally.entropy_sum += entropy;
+                tally.ec_mean_sum += mean;
+            }
+            if let Some(e) = log.evicted {
+                tally.evicted_at.push(e);
+            }
+        }
+        self.tally
+    }
+}
+
 fn main() -> reefscout::Result<()> {
     let a = args();
     let site = generate(&SyntheticSpec {
@@ -147,8 +278,8 @@ fn main() -> reefscout::Result<()> {
         .filter(|p| p.uses_classes())
         .collect();
     let hard = hard_substrate_blocks(&site, &cfg)?;
-    let grid = site.grid;
-    let cells = grid.cells();
+    cfg.policies = policies.clone();
+    let cells = site.grid.cells();
     let snap_steps: Vec<usize> = SNAPSHOT_PCT.iter().map(|p| p * (cells - 1) / 100).collect();
     println!(
         "site {} seed {} trials {} tau {}",
@@ -159,144 +290,30 @@ fn main() -> reefscout::Result<()> {
         if a.species.as_ref().is_some_and(|s| s != name) {
             continue;
         }
-        let key = species_key(a.seed, &site, species);
-        let clicks = simulate_clicks(&site, species, &cfg.clicks, &mut key.rng("clicks", 0))?;
-        let mut cache = PairCache::new(
-            &site,
-            engine.as_ref(),
-            &clicks,
-            cfg.thresholds,
-            cfg.epsilon,
-            key,
-            cfg.survey.context.k,
-            &hard,
-        )?;
-        let initial: SampleId = initial_sample(&mut cache, &clicks)?;
-        let all: Vec<(SampleId, u32)> = (0..site.store.images() as u32)
-            .map(|i| (initial, i))
-            .collect();
-        cache.ensure_pairs(&all)?;
-        let total = site.gt_total(species);
-        let (ti, _) = truth(&site, clicks.image, species);
+        let mut watch = Watch {
+            site: &site,
+            plan: &plan,
+            species,
+            weights: cfg.survey.weights,
+            snap_steps: &snap_steps,
+            initial: None,
+            tally: (0..policies.len())
+                .map(|_| Tally {
+                    snap: vec![Snap::default(); snap_steps.len()],
+                    ..Tally::default()
+                })
+                .collect(),
+            logs: Vec::new(),
+            policy_of: Vec::new(),
+        };
+        let run = run_species_observed(&site, species, &hard, engine.as_ref(), &cfg, &mut watch)?;
+        let (ti, _) = truth(&site, run.clicks.image, species);
         println!(
             "\n## {name}: clicked image {} ({ti} GT target patches)",
-            clicks.image
+            run.clicks.image
         );
-        let starts: Vec<_> = (0..a.trials).map(|k| start_cell(&grid, &key, k)).collect();
-        for policy in &policies {
-            let mut tally = Tally {
-                snap: vec![Snap::default(); snap_steps.len()],
-                ..Tally::default()
-            };
-            let mut runs: Vec<Vec<f64>> = Vec::new();
-            for (k, &start) in starts.iter().enumerate() {
-                let mut survey = Survey::new(
-                    grid,
-                    start,
-                    policy,
-                    cfg.survey,
-                    initial,
-                    key.rng(&policy.id.stream_name(), k as u64),
-                )?;
-                let mut cum = vec![0.0];
-                let mut sampled = std::collections::HashSet::new();
-                let mut evicted = None;
-                for t in 0..cells {
-                    let here = survey.position();
-                    let gain = if survey.is_visited(here) {
-                        0.0
-                    } else {
-                        site.gt(grid.index(here), species)
-                    };
-                    cum.push(cum.last().unwrap() + gain);
-                    if let Some(s) = snap_steps.iter().position(|&x| x == t) {
-                        let live = survey.live();
-                        let sn = &mut tally.snap[s];
-                        sn.trials += 1;
-                        sn.len += live.len();
-                        sn.initial_live += live.contains(&initial) as usize;
-                        let mut images: Vec<usize> = Vec::new();
-                        for &id in &live {
-                            let (img, picks) = cache.samples().patches(id);
-                            if !images.contains(&img) {
-                                images.push(img);
-                                sn.true_sources += (truth(&site, img, species).0 > 0) as usize;
-                            }
-                            for &q in picks {
-                                sn.habitats[habitat(&site, &plan, img, q as usize)] += 1;
-                                sn.patches += 1;
-                            }
-                        }
-                        sn.distinct += images.len();
-                    }
-                    if t + 1 == cells {
-                        break;
-                    }
-                    let image = site.candidate[grid.index(here)];
-                    let step = survey.observe(&mut cache, image)?;
-                    if evicted.is_none() && !survey.live().contains(&initial) {
-                        evicted = Some(t);
-                    }
-                    if step.pushed {
-                        tally.pushes += 1;
-                        let (tp, cover) = truth(&site, image, species);
-                        match (tp > 0, cover > 0.0) {
-                            (true, _) => tally.push_true += 1,
-                            (false, true) => tally.push_marginal += 1,
-                            _ => tally.push_false += 1,
-                        }
-                        tally.push_repeat += !sampled.insert(image) as usize;
-                    }
-                    // Flatness of the EC counts over the in-grid neighbours.
-                    let ec: Vec<f64> = grid
-                        .neighbours(here)
-                        .map(|(_, r, s)| step.blocks[r * SPLIT + s][1] as f64)
-                        .collect();
-                    if !ec.is_empty() {
-                        let (lo, hi) = ec
-                            .iter()
-                            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
-                                (l.min(v), h.max(v))
-                            });
-                        let sum: f64 = ec.iter().sum();
-                        let entropy = if sum > 0.0 && ec.len() > 1 {
-                            -ec.iter()
-                                .filter(|&&v| v > 0.0)
-                                .map(|&v| (v / sum) * (v / sum).ln())
-                                .sum::<f64>()
-                                / (ec.len() as f64).ln()
-                        } else {
-                            0.0
-                        };
-                        tally.steps += 1;
-                        tally.range_sum += hi - lo;
-                        tally.entropy_sum += entropy;
-                        tally.ec_mean_sum += sum / ec.len() as f64;
-                    }
-                    // How the planner's move was decided (greedy: by the policy's values).
-                    let signal = policy.id.signal.expect("signal policies only");
-                    let vals: Vec<f64> = grid
-                        .neighbours(here)
-                        .filter(|(n, _, _)| !survey.is_visited(*n))
-                        .map(|(_, r, s)| {
-                            let [t, c] = step.blocks[r * SPLIT + s];
-                            signal.value(t, c, 0, cfg.survey.weights)
-                        })
-                        .collect();
-                    let best = vals.iter().copied().fold(0.0, f64::max);
-                    match vals.iter().filter(|&&v| v == best && v > 0.0).count() {
-                        0 => tally.random += 1,
-                        1 => tally.unique += 1,
-                        _ => tally.tie += 1,
-                    }
-                }
-                if let Some(e) = evicted {
-                    tally.evicted_at.push(e);
-                }
-                runs.push(cum);
-            }
-            let refs: Vec<&[f64]> = runs.iter().map(|r| r.as_slice()).collect();
-            let (mean, _) = summarise(&refs, total);
+        for ((policy, mut tally), curve) in policies.iter().zip(watch.finish()).zip(&run.curves) {
+            let mean = &curve.mean_pct;
             let n = a.trials as f64;
             let pct = |x: usize| 100.0 * x as f64 / tally.pushes.max(1) as f64;
             let steps = tally.steps.max(1) as f64;

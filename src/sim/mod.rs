@@ -7,6 +7,7 @@
 pub mod budget;
 pub mod clicks;
 pub mod curves;
+pub mod observer;
 pub mod pairs;
 pub mod substrate;
 
@@ -22,6 +23,7 @@ use crate::util::seeds::Key;
 use crate::{Error, Result};
 use clicks::{simulate_clicks, ClickParams};
 use curves::{RewardCurve, TIME_POINTS};
+use observer::{Progress, RunObserver, RunStart, TrialInfo, TrialState, TrialStep, Trials};
 use pairs::PairCache;
 use rand::Rng;
 use rayon::prelude::*;
@@ -172,12 +174,22 @@ pub struct CellMaps {
 
 /// One trial in the lockstep loop.
 struct Trial {
-    policy: usize,
-    index: usize,
+    info: TrialInfo,
     survey: Survey,
     /// Cumulative reward after n visits, n = 0..=cells.
     cum: Vec<f64>,
     path: Vec<Cell>,
+}
+
+impl Trial {
+    fn state(&self) -> TrialState<'_> {
+        TrialState {
+            info: &self.info,
+            survey: &self.survey,
+            path: &self.path,
+            cum: &self.cum,
+        }
+    }
 }
 
 /// The start cell of trial `k`, the same for every policy that starts at random.
@@ -212,7 +224,8 @@ pub fn rewarded_area(site: &Site, species: usize) -> Result<f64> {
     Ok(total)
 }
 
-/// Runs one species at one site: every policy of `cfg`, its trials in lockstep.
+/// Runs one species at one site: every policy of `cfg`, its trials in lockstep;
+/// `progress` is told of each step.
 pub fn run_species(
     site: &Site,
     species: usize,
@@ -220,6 +233,26 @@ pub fn run_species(
     engine: &dyn crate::score::ScoreEngine,
     cfg: &SimConfig,
     progress: &dyn Fn(u64),
+) -> Result<SpeciesRun> {
+    run_species_observed(
+        site,
+        species,
+        hard_blocks,
+        engine,
+        cfg,
+        &mut Progress(progress),
+    )
+}
+
+/// [`run_species`] with `observer` watching the loop (see [`RunObserver`] for when each
+/// hook is called).
+pub fn run_species_observed(
+    site: &Site,
+    species: usize,
+    hard_blocks: &[u32],
+    engine: &dyn crate::score::ScoreEngine,
+    cfg: &SimConfig,
+    observer: &mut dyn RunObserver,
 ) -> Result<SpeciesRun> {
     cfg.validate()?;
     let total = rewarded_area(site, species)?;
@@ -267,8 +300,12 @@ pub fn run_species(
                 key.rng(&name, k as u64),
             )?;
             trials.push(Trial {
-                policy: pi,
-                index: k,
+                info: TrialInfo {
+                    policy_index: pi,
+                    policy: policy.id,
+                    trial: k,
+                    start,
+                },
                 survey,
                 cum: vec![0.0],
                 path: Vec::with_capacity(cells),
@@ -276,8 +313,17 @@ pub fn run_species(
         }
     }
 
+    observer.started(&RunStart {
+        site,
+        species,
+        clicks: &clicks,
+        initial,
+        samples: cache.samples(),
+        trials: Trials(&trials),
+    });
+
     for t in 0..cells {
-        for trial in &mut trials {
+        for (index, trial) in trials.iter_mut().enumerate() {
             let here = trial.survey.position();
             let gain = if trial.survey.is_visited(here) {
                 0.0
@@ -287,9 +333,18 @@ pub fn run_species(
             let last = *trial.cum.last().unwrap_or(&0.0);
             trial.cum.push(last + gain);
             trial.path.push(here);
+            let at = TrialStep {
+                index,
+                step: t,
+                cell: here,
+                state: trial.state(),
+                samples: cache.samples(),
+            };
+            observer.visited(&at, gain);
         }
-        progress(1);
+        observer.progress(1);
         if t + 1 == cells {
+            observer.stepped(t, Trials(&trials));
             break;
         }
         let needs: Vec<(usize, Vec<SampleId>)> = trials
@@ -302,23 +357,33 @@ pub fn run_species(
             .collect();
         cache.prefetch(&needs)?;
         let mut seen = Vec::with_capacity(trials.len());
-        for trial in &mut trials {
-            let image = site.candidate[grid.index(trial.survey.position())];
+        for (index, trial) in trials.iter_mut().enumerate() {
+            let here = trial.survey.position();
+            let image = site.candidate[grid.index(here)];
             let s = trial.survey.record(&mut cache, image)?;
             cache.stats.pushes += s.pushed as u64;
+            let at = TrialStep {
+                index,
+                step: t,
+                cell: here,
+                state: trial.state(),
+                samples: cache.samples(),
+            };
+            observer.recorded(&at, image, &s);
             seen.push(s);
         }
         // Each trial plans from its own state and RNG alone, so in parallel.
         trials.par_iter_mut().zip(seen).for_each(|(trial, s)| {
             trial.survey.plan(s);
         });
+        observer.stepped(t, Trials(&trials));
     }
 
     let mut curves = Vec::with_capacity(cfg.policies.len());
     for (pi, policy) in cfg.policies.iter().enumerate() {
         let runs: Vec<&[f64]> = trials
             .iter()
-            .filter(|t| t.policy == pi)
+            .filter(|t| t.info.policy_index == pi)
             .map(|t| t.cum.as_slice())
             .collect();
         let (mean_pct, std_pct) = summarise(&runs, total);
@@ -335,8 +400,8 @@ pub fn run_species(
     let paths = trials
         .into_iter()
         .map(|t| TrialPath {
-            policy: cfg.policies[t.policy].id,
-            trial: t.index,
+            policy: t.info.policy,
+            trial: t.info.trial,
             cells: t.path,
         })
         .collect();

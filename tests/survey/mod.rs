@@ -1,6 +1,6 @@
 //! The survey's inputs (Eq. 9–11 and the simulated clicks): FIFO semantics of the context
-//! buffer of samples, the one sample rule, and clicks drawn from ground truth on a small
-//! synthetic site.
+//! buffer of samples, the one sample rule, clicks drawn from ground truth on a small
+//! synthetic site, and what a run's observer sees of the survey.
 
 use crate::common::rng;
 use rand::Rng;
@@ -540,4 +540,110 @@ fn study_buffer_variants_follow_their_rules_and_the_default_is_the_papers() {
     assert_eq!(pushes("ec:running-novel"), (1, vec![0, 103]));
     assert_eq!(pushes("ec:running-keep"), (4, vec![0, 103, 103]));
     assert_eq!(pushes("ec:fixed"), (0, vec![0]));
+}
+
+/// An observer watches exactly the run: the trials in run order from their start cells,
+/// every step of every trial at the cells of `SpeciesRun::paths` with their rewards, each
+/// observation after the buffer took its sample, and one `stepped` per step; and watching
+/// changes nothing.
+#[test]
+fn an_observer_sees_exactly_the_run() {
+    use reefscout::sim::observer::{RunObserver, RunStart, TrialInfo, TrialStep, Trials};
+    use reefscout::sim::{run_species, run_species_observed};
+    use reefscout::site::Cell;
+    use reefscout::survey::Seen;
+
+    #[derive(Default)]
+    struct Log {
+        site: Option<&'static Site>,
+        trials: Vec<TrialInfo>,
+        cells: Vec<Vec<Cell>>,
+        gains: Vec<f64>,
+        records: usize,
+        pushes: u64,
+        stepped: Vec<usize>,
+        progress: u64,
+    }
+    impl RunObserver for Log {
+        fn started(&mut self, run: &RunStart<'_>) {
+            assert!(self.trials.is_empty(), "started twice");
+            self.trials = run.trials.iter().map(|t| *t.info).collect();
+            assert!(run.trials.iter().all(|t| t.path.is_empty()));
+            self.cells = vec![Vec::new(); run.trials.len()];
+            self.gains = vec![0.0; run.trials.len()];
+        }
+        fn visited(&mut self, at: &TrialStep<'_>, gain: f64) {
+            let cells = &mut self.cells[at.index];
+            assert_eq!(at.step, cells.len(), "trial {}: steps in order", at.index);
+            assert_eq!(at.state.survey.position(), at.cell);
+            assert_eq!(at.state.path.last(), Some(&at.cell));
+            let cum = at.state.cum;
+            assert_eq!(cum[cum.len() - 1] - cum[cum.len() - 2], gain);
+            cells.push(at.cell);
+            self.gains[at.index] += gain;
+        }
+        fn recorded(&mut self, at: &TrialStep<'_>, image: usize, seen: &Seen) {
+            let site = self.site.unwrap();
+            assert_eq!(image, site.candidate[site.grid.index(at.cell)]);
+            assert_eq!(
+                self.cells[at.index].len(),
+                at.step + 1,
+                "recorded after visited"
+            );
+            assert!(at.state.survey.is_visited(at.cell));
+            assert_eq!(at.state.survey.position(), at.cell, "not yet moved");
+            if seen.pushed {
+                let newest = *at.state.survey.live().last().unwrap();
+                assert_eq!(at.samples.patches(newest).0, image, "the buffer took it");
+            }
+            self.records += 1;
+            self.pushes += seen.pushed as u64;
+        }
+        fn stepped(&mut self, step: usize, trials: Trials<'_>) {
+            assert_eq!(step, self.stepped.len());
+            assert!(trials.iter().all(|t| t.path.len() == step + 1));
+            self.stepped.push(step);
+        }
+        fn progress(&mut self, steps: u64) {
+            self.progress += steps;
+        }
+    }
+
+    let (site, mut cfg, hard) = small_run_setup();
+    cfg.trials = 3;
+    let engine = reefscout::score::cpu::CpuEngine::default();
+    let cells = site.grid.cells();
+    let plain = run_species(site, 0, &hard, &engine, &cfg, &|_| {}).unwrap();
+    let mut log = Log {
+        site: Some(site),
+        ..Log::default()
+    };
+    let run = run_species_observed(site, 0, &hard, &engine, &cfg, &mut log).unwrap();
+    assert_eq!(run.curves, plain.curves, "watching changed the curves");
+    assert_eq!(run.paths, plain.paths);
+    assert_eq!(run.stats, plain.stats);
+
+    assert_eq!(log.trials.len(), run.paths.len());
+    for (i, (info, path)) in log.trials.iter().zip(&run.paths).enumerate() {
+        assert_eq!(
+            (info.policy, info.trial),
+            (path.policy, path.trial),
+            "trial {i}"
+        );
+        assert_eq!(info.policy, cfg.policies[info.policy_index].id, "trial {i}");
+        assert_eq!(info.start, path.cells[0], "trial {i}");
+        assert_eq!(log.cells[i], path.cells, "trial {i}: the cells seen");
+        assert_eq!(log.cells[i].len(), cells, "trial {i}");
+        let first: HashSet<Cell> = path.cells.iter().copied().collect();
+        let reward: f64 = first.iter().map(|&c| site.gt(site.grid.index(c), 0)).sum();
+        assert!(
+            (log.gains[i] - reward).abs() < 1e-9,
+            "trial {i}: first visits rewarded"
+        );
+    }
+    assert_eq!(log.records, run.paths.len() * (cells - 1));
+    assert!(log.pushes > 0, "no push watched");
+    assert_eq!(log.pushes, run.stats.pushes);
+    assert_eq!(log.stepped, (0..cells).collect::<Vec<_>>());
+    assert_eq!(log.progress, cells as u64);
 }
