@@ -578,7 +578,11 @@ fn an_observer_sees_exactly_the_run() {
             assert_eq!(at.state.survey.position(), at.cell);
             assert_eq!(at.state.path.last(), Some(&at.cell));
             let cum = at.state.cum;
-            assert_eq!(cum[cum.len() - 1] - cum[cum.len() - 2], gain);
+            assert_eq!(
+                cum[cum.len() - 1],
+                cum[cum.len() - 2] + gain,
+                "the step's reward"
+            );
             cells.push(at.cell);
             self.gains[at.index] += gain;
         }
