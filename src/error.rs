@@ -52,6 +52,15 @@ impl Error {
         }
     }
 
+    /// `flag value` needs a cargo feature this build left out.
+    pub fn not_built(flag: &str, value: &str, feature: &str) -> Self {
+        Error::config(
+            flag,
+            value,
+            format!("this reefscout was built without the {feature} feature"),
+        )
+    }
+
     pub fn io(op: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             op,

@@ -13,13 +13,14 @@
 //! - [`survey`]: exemplars from clicks, the context buffer (Eq. 9–11), the planners;
 //! - [`sim`]: trials in lockstep and reward curves;
 //! - [`report`]: CSV, JSON, tables, reward plots, per-cell heatmaps and scatters;
-//! - [`label`]: the operator's label page, served over HTTP;
+//! - `label`: the operator's label page, served over HTTP (the `label` feature);
 //! - [`cli`]: the subcommands.
 
 pub mod cli;
 pub mod embed;
 pub mod error;
 pub mod experiment;
+#[cfg(feature = "label")]
 pub mod label;
 pub mod report;
 pub mod score;

@@ -5,6 +5,7 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    #[cfg(feature = "gpu")]
     quiet_vulkan_loader();
     let cli = reefscout::cli::Cli::parse();
     match reefscout::cli::run(cli) {
@@ -21,6 +22,7 @@ fn main() -> ExitCode {
 /// adapters are enumerated, which reads like an error of ours on headless machines. Where
 /// the variable is unset, point it at a private empty directory; compute needs nothing
 /// there. Runs first, before any thread exists.
+#[cfg(feature = "gpu")]
 fn quiet_vulkan_loader() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
         return;

@@ -6,7 +6,9 @@ mod cli;
 mod common;
 mod embed;
 mod evaluate;
+#[cfg(feature = "gpu")]
 mod gpu;
+#[cfg(feature = "label")]
 mod label;
 mod online;
 mod pipeline;

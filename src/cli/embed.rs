@@ -3,7 +3,7 @@
 //! directory exists, a runtime that has the precision) before the model is loaded or any
 //! image decoded; the work itself is [`crate::embed::run`].
 
-use crate::embed::inference::{Inference, Precision, Runtime};
+use crate::store::provenance::{Inference, Precision, Runtime};
 use crate::embed::{self, EmbedConfig};
 use crate::store::file::StoreDtype;
 use crate::{Error, Result};

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod demo;
 pub mod embed;
 pub mod evaluate;
+#[cfg(feature = "label")]
 pub mod label;
 pub mod online;
 pub mod score;
@@ -47,7 +48,15 @@ pub enum Command {
     /// Run an experiment file's units (sharded, resumable, on Slurm) and report them.
     Evaluate(evaluate::EvaluateArgs),
     /// Serve the operator's label page: click target patches, see detections, save clicks.
+    #[cfg(feature = "label")]
     Label(label::LabelArgs),
+    /// Not in this build: refuses in one line, whatever follows.
+    #[cfg(not(feature = "label"))]
+    #[command(hide = true, disable_help_flag = true)]
+    Label {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
 /// Runs a parsed command line.
@@ -63,6 +72,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Score(args) => score::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        #[cfg(feature = "label")]
         Command::Label(args) => label::run(&args),
+        #[cfg(not(feature = "label"))]
+        Command::Label { .. } => {
+            anyhow::bail!("label: this reefscout was built without the label feature")
+        }
     }
 }

@@ -1,98 +1,19 @@
-//! Which runtime runs the model, at which precision (`embed --runtime ort|openvino
-//! --precision f32|bf16`), and the one [`Runner`] that `embed` drives whichever it is. The
-//! preprocessing before it and the patch-token slicing inside it are shared, so only the
-//! runtime differs between stores; the store records the pair ([`Inference`]).
+//! The one [`Runner`] that `embed` drives, whichever runtime runs the model at whichever
+//! precision (`embed --runtime ort|openvino --precision f32|bf16`). The preprocessing
+//! before it and the patch-token slicing inside it are shared, so only the runtime differs
+//! between stores; the store records the pair ([`Inference`]).
 
 use super::onnx::{self, PatchTokens};
+#[cfg(feature = "openvino")]
 use super::openvino;
-use crate::{Error, Result};
+use crate::store::provenance::{Inference, Precision, Runtime};
+use crate::Result;
 use std::path::Path;
-
-/// The runtime that runs the ONNX model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Runtime {
-    /// ONNX Runtime's CPU provider (f32 only).
-    #[default]
-    Ort,
-    /// OpenVINO's CPU plugin (f32, or bf16 on AMX / AVX-512 BF16).
-    #[value(name = "openvino")]
-    OpenVino,
-}
-
-impl Runtime {
-    pub fn name(self) -> &'static str {
-        match self {
-            Runtime::Ort => "ort",
-            Runtime::OpenVino => "openvino",
-        }
-    }
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "ort" => Some(Runtime::Ort),
-            "openvino" => Some(Runtime::OpenVino),
-            _ => None,
-        }
-    }
-}
-
-/// The precision the model's arithmetic runs in (inputs and outputs stay f32).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Precision {
-    #[default]
-    F32,
-    Bf16,
-}
-
-impl Precision {
-    pub fn name(self) -> &'static str {
-        match self {
-            Precision::F32 => "f32",
-            Precision::Bf16 => "bf16",
-        }
-    }
-    /// `f32`/`bf16`, as written on the command line, in the store and by OpenVINO.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "f32" => Some(Precision::F32),
-            "bf16" => Some(Precision::Bf16),
-            _ => None,
-        }
-    }
-}
-
-/// A runtime and a precision: what made a store's rows. The default, ONNX Runtime in f32,
-/// is what every store made before these fields existed was made with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Inference {
-    pub runtime: Runtime,
-    pub precision: Precision,
-}
-
-impl Inference {
-    pub fn new(runtime: Runtime, precision: Precision) -> Self {
-        Self { runtime, precision }
-    }
-    /// Refuses a pair no runtime here runs: ONNX Runtime's CPU provider has no bf16 mode
-    /// on x86, so `--precision bf16` needs `--runtime openvino`.
-    pub fn check(self) -> Result<Self> {
-        if self == Self::new(Runtime::Ort, Precision::Bf16) {
-            return Err(Error::config(
-                "--precision",
-                "bf16",
-                "needs --runtime openvino (ONNX Runtime's CPU provider runs f32 only)",
-            ));
-        }
-        Ok(self)
-    }
-    /// `ort f32`, `openvino bf16`, for messages.
-    pub fn describe(self) -> String {
-        format!("{} {}", self.runtime.name(), self.precision.name())
-    }
-}
 
 /// An open model on one runtime, with its interface checked.
 pub enum Runner {
     Ort(Box<onnx::Model>),
+    #[cfg(feature = "openvino")]
     OpenVino(Box<openvino::Model>),
 }
 
@@ -109,6 +30,7 @@ impl Runner {
         let inference = inference.check()?;
         Ok(match inference.runtime {
             Runtime::Ort => Runner::Ort(Box::new(onnx::Model::open(path, size, patch)?)),
+            #[cfg(feature = "openvino")]
             Runtime::OpenVino => Runner::OpenVino(Box::new(openvino::Model::open(
                 path,
                 size,
@@ -116,6 +38,11 @@ impl Runner {
                 batch,
                 inference.precision,
             )?)),
+            #[cfg(not(feature = "openvino"))]
+            Runtime::OpenVino => {
+                let _ = batch;
+                return Err(crate::Error::not_built("--runtime", "openvino", "openvino"));
+            }
         })
     }
 
@@ -123,6 +50,7 @@ impl Runner {
     pub fn fixed_batch(&self) -> Option<usize> {
         match self {
             Runner::Ort(m) => m.fixed_batch(),
+            #[cfg(feature = "openvino")]
             Runner::OpenVino(m) => m.fixed_batch(),
         }
     }
@@ -131,6 +59,7 @@ impl Runner {
     pub fn inference(&self) -> Inference {
         match self {
             Runner::Ort(_) => Inference::new(Runtime::Ort, Precision::F32),
+            #[cfg(feature = "openvino")]
             Runner::OpenVino(m) => Inference::new(Runtime::OpenVino, m.precision),
         }
     }
@@ -139,6 +68,7 @@ impl Runner {
     pub fn intra_threads(&self) -> usize {
         match self {
             Runner::Ort(m) => m.intra_threads,
+            #[cfg(feature = "openvino")]
             Runner::OpenVino(m) => m.intra_threads,
         }
     }
@@ -148,6 +78,7 @@ impl Runner {
     pub fn run(&mut self, pixels: &[f32], images: usize) -> Result<PatchTokens> {
         match self {
             Runner::Ort(m) => m.run(pixels, images),
+            #[cfg(feature = "openvino")]
             Runner::OpenVino(m) => m.run(pixels, images),
         }
     }

@@ -9,16 +9,21 @@
 //!
 //! - [`preprocess`]: decoding and the exact resize/crop/normalise, and click → patch mapping;
 //! - [`onnx`]: finding ONNX Runtime, checking the model, slicing the patch tokens;
-//! - [`openvino`]: the same model on OpenVINO, in f32 or bf16 (`--runtime openvino`);
-//! - [`inference`]: the runtime and precision, and the one runner over both.
+//! - `openvino`: the same model on OpenVINO, in f32 or bf16 (`--runtime openvino`, with the
+//!   `openvino` feature);
+//! - [`inference`]: the one runner over both, for the runtime and precision that
+//!   [`crate::store::provenance`] names.
 
 pub mod inference;
 pub mod integrity;
 pub mod onnx;
+#[cfg(feature = "openvino")]
 pub mod openvino;
 pub mod preprocess;
 
 use crate::store::file::{PartialStore, Resume, StoreDtype, StoreJob, StoreMeta};
+use crate::store::provenance::Inference;
+use crate::util::hash::file_sha256;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -116,8 +121,6 @@ fn list_file(list: &Path) -> Result<Vec<ImageEntry>> {
     Ok(out)
 }
 
-pub use crate::util::hash::file_sha256;
-
 /// A checked embedding run.
 #[derive(Debug, Clone)]
 pub struct EmbedConfig {
@@ -132,7 +135,7 @@ pub struct EmbedConfig {
     pub size: u32,
     pub dtype: StoreDtype,
     /// The runtime and precision (default ONNX Runtime, f32).
-    pub inference: inference::Inference,
+    pub inference: Inference,
     /// Draw a progress bar on stderr (only shown on a terminal).
     pub progress: bool,
 }

@@ -9,7 +9,7 @@
 //! check and the patch-token slicing are [`super::onnx`]'s, so a model qualifies and its
 //! tokens are read exactly as with ONNX Runtime; only the runtime differs.
 
-use super::inference::Precision;
+use crate::store::provenance::Precision;
 use super::onnx::{check_interface, slice_patch_tokens, Outlet, PatchTokens};
 use crate::{Error, Result};
 use ::openvino::{

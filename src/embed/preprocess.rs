@@ -20,6 +20,7 @@
 //!    (0.229, 0.224, 0.225): `(v − mean) / std`;
 //! 7. lay out as planar CHW f32, which is one image of the NCHW batch.
 
+use crate::util::inputs::{decoder_limits, MAX_DECODED_BYTES, MAX_IMAGE_SIDE};
 use crate::util::memory::human_bytes;
 use crate::{Error, Result};
 use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader};
@@ -33,24 +34,9 @@ pub const PATCH_SIZE: u32 = 14;
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// ImageNet channel standard deviations (RGB).
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
-/// The longest image side a decoder is allowed to allocate for, in pixels.
-pub const MAX_IMAGE_SIDE: u32 = 32_768;
-/// The most bytes one decoded image may take (its header's width × height × channels ×
-/// bytes per sample): 512 MiB, e.g. a 16-bit RGBA image of 8 000 × 8 000 px. A batch decodes
-/// a few images at once, so this bounds the decoders' memory before they allocate.
-pub const MAX_DECODED_BYTES: u64 = 512 << 20;
 /// The largest image file read, 1 GiB: a compressed file is smaller than its pixels, so a
 /// bigger one is refused before it is read.
 pub const MAX_FILE_BYTES: u64 = 1 << 30;
-
-/// The decoder limits every image is read with ([`MAX_IMAGE_SIDE`], [`MAX_DECODED_BYTES`]).
-pub fn decoder_limits() -> image::Limits {
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    limits.max_alloc = Some(MAX_DECODED_BYTES);
-    limits
-}
 
 /// The limits while a header is read: the metadata is bounded, the image size is not yet,
 /// so that the size a header claims can be reported before [`decoder_limits`] apply.

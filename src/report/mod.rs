@@ -11,7 +11,7 @@ pub mod table;
 
 use std::path::Path;
 
-pub use crate::util::atomic::write_atomic;
+use crate::util::atomic::write_atomic;
 
 /// Writes one run's figures into `dir`: `reward_<site>_<species>.png` (one panel of
 /// [`grid::write_reward_grid`], drawn as `evaluate` draws it), and the heatmap and scatter

@@ -3,11 +3,15 @@
 
 use super::amx::{AmxEngine, NO_AMX_ENV};
 use super::cpu::CpuEngine;
+#[cfg(feature = "gpu")]
 use super::gpu::{list_adapters, AdapterPreference, GpuContext, GpuEngine};
 use super::ScoreEngine;
-use crate::{Error, GpuError, Result};
+#[cfg(feature = "gpu")]
+use crate::GpuError;
+use crate::{Error, Result};
 
-/// What `--backend` asks for.
+/// What `--backend` asks for. A build without the `gpu` feature refuses `gpu` in one line,
+/// and `auto` there is the fp32 CPU engine, with a notice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum BackendChoice {
     /// wgpu on a hardware GPU; otherwise the fp32 CPU engine, with a notice.
@@ -56,6 +60,17 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
             let (engine, notice) = make_cpu_engine();
             Ok((engine, Some(notice)))
         }
+        #[cfg(not(feature = "gpu"))]
+        BackendChoice::Gpu => Err(Error::not_built("--backend", "gpu", "gpu")),
+        #[cfg(not(feature = "gpu"))]
+        BackendChoice::Auto => Ok((
+            Box::new(CpuEngine::default()),
+            Some(
+                "notice: this reefscout was built without the gpu feature; using the CPU engine"
+                    .to_string(),
+            ),
+        )),
+        #[cfg(feature = "gpu")]
         BackendChoice::Gpu => {
             let ctx = GpuContext::new(AdapterPreference::Any).map_err(|e| match e {
                 Error::Gpu(why) => Error::gpu(format!("--backend gpu: {why}")),
@@ -63,6 +78,7 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
             })?;
             Ok((Box::new(GpuEngine::from_context(ctx)?), None))
         }
+        #[cfg(feature = "gpu")]
         BackendChoice::Auto => match GpuContext::new(AdapterPreference::HardwareOnly)
             .and_then(GpuEngine::from_context)
         {
@@ -76,6 +92,7 @@ pub fn make_engine(choice: BackendChoice) -> Result<(Box<dyn ScoreEngine>, Optio
 }
 
 /// The one notice `auto` prints when it falls back to the CPU engine.
+#[cfg(feature = "gpu")]
 fn fallback_notice(err: &Error) -> String {
     let cpu_adapters: Vec<String> = list_adapters()
         .iter()

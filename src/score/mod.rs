@@ -2,12 +2,12 @@
 //! thresholds, the argmax class with its tie rule, and class counts per image and per
 //! sub-block.
 //!
-//! One trait, [`ScoreEngine`], has a CPU backend ([`cpu`]) and a wgpu backend. Both return
-//! identical class decisions: any patch whose f32 score lies within `epsilon` of a threshold
-//! or of a class tie is re-decided here in f64 ([`decide_exact`]), so float summation order
-//! never changes a decision. Engines share that fix-up ([`decide`]); an engine whose first
-//! pass is coarser (the AMX bf16 engine, [`amx`]) widens the band to its proven error
-//! bound ([`ScoreEngine::epsilon`]).
+//! One trait, [`ScoreEngine`], has a CPU backend ([`cpu`]) and a wgpu backend (`gpu`, in
+//! builds with the `gpu` feature). Both return identical class decisions: any patch whose
+//! f32 score lies within `epsilon` of a threshold or of a class tie is re-decided here in
+//! f64 ([`decide_exact`]), so float summation order never changes a decision. Engines share
+//! that fix-up ([`decide`]); an engine whose first pass is coarser (the AMX bf16 engine,
+//! [`amx`]) widens the band to its proven error bound ([`ScoreEngine::epsilon`]).
 
 pub mod amx;
 pub mod backend;
@@ -15,9 +15,11 @@ pub mod bench;
 pub mod cpu;
 pub mod decide;
 pub mod gemm;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod interop;
 pub mod reference;
+#[cfg(feature = "gpu")]
 pub mod shaders;
 pub mod tensors;
 

@@ -1,6 +1,6 @@
 //! The WGSL sources of the GPU engine, one file per kernel in `shaders/`, compiled into the
 //! binary with `include_str!` and looked up by [`Kernel`], so the engine and the naga test
-//! below see exactly the same text. The score kernels share one prelude,
+//! of the GPU tests see exactly the same text. The score kernels share one prelude,
 //! `score_common.wgsl` (the bound layout and the per-patch decision), prepended to each.
 
 /// The file of the prelude shared by the score kernels.
@@ -67,69 +67,5 @@ impl Kernel {
     /// The entry point every kernel uses.
     pub fn entry(self) -> &'static str {
         "main"
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::Kernel;
-    use naga::valid::{Capabilities, ValidationFlags, Validator};
-
-    fn validate(name: &str, src: &str) {
-        let module = naga::front::wgsl::parse_str(src)
-            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-        Validator::new(ValidationFlags::all(), Capabilities::all())
-            .validate(&module)
-            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-    }
-
-    #[test]
-    fn every_kernel_validates_with_naga() {
-        for k in Kernel::ALL {
-            validate(k.file(), k.source());
-        }
-    }
-
-    /// Every `.wgsl` file on disk is a kernel here (or the score kernels' prelude), and its
-    /// kernel's source is exactly the file (after the prelude), so a new file cannot be left
-    /// out of the enum (and so of the naga test).
-    #[test]
-    fn every_wgsl_file_is_a_kernel_and_validates() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-        let mut seen = 0;
-        for entry in std::fs::read_dir(&dir).expect("read shaders/") {
-            let path = entry.expect("dir entry").path();
-            if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
-                continue;
-            }
-            let name = path.file_name().unwrap().to_string_lossy().to_string();
-            let src = std::fs::read_to_string(&path).expect("read shader");
-            if name == super::SCORE_COMMON_FILE {
-                assert_eq!(
-                    super::SCORE_COMMON,
-                    src,
-                    "{name} differs from its include_str!"
-                );
-                validate(&name, &src);
-                continue;
-            }
-            let kernel = Kernel::ALL
-                .iter()
-                .find(|k| k.file() == name)
-                .unwrap_or_else(|| panic!("{name} has no Kernel entry"));
-            let want = if kernel.uses_common() {
-                format!("{}\n{src}", super::SCORE_COMMON)
-            } else {
-                src
-            };
-            assert_eq!(
-                kernel.source(),
-                want,
-                "{name} differs from its include_str!"
-            );
-            validate(&name, &want);
-            seen += 1;
-        }
-        assert_eq!(seen, Kernel::ALL.len());
     }
 }

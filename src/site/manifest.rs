@@ -942,12 +942,12 @@ fn read_labels(path: &Path, grid: &Grid) -> Result<LabelRaster> {
 }
 
 /// Decodes a raster's bytes with the image decoders' memory limits
-/// ([`crate::embed::preprocess::decoder_limits`]), refusing a header that claims more.
+/// ([`crate::util::inputs::decoder_limits`]), refusing a header that claims more.
 fn decode_limited(path: &Path, bytes: &[u8], what: &str) -> Result<image::DynamicImage> {
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io("read", path, e))?;
-    reader.limits(crate::embed::preprocess::decoder_limits());
+    reader.limits(crate::util::inputs::decoder_limits());
     reader
         .decode()
         .map_err(|e| Error::format(path, format!("cannot decode the {what}: {e}")))

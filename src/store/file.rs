@@ -19,7 +19,7 @@
 //! default run's store is byte-identical to one made before they existed, and a store
 //! without them reads as `ort`, `f32`.
 
-use crate::embed::inference::{Inference, Precision, Runtime};
+use super::provenance::{Inference, Precision, Runtime};
 use crate::store::PatchStore;
 use crate::util::memory::human_bytes;
 use crate::{Error, Result};
@@ -706,7 +706,7 @@ impl PartialStore {
             rows_sha256: self.rows_sha256.clone(),
         };
         let text = serde_json::to_string(&state).expect("json serialises");
-        crate::report::write_atomic(&self.progress, text.as_bytes())
+        crate::util::atomic::write_atomic(&self.progress, text.as_bytes())
     }
 
     /// Makes the complete store durable, renames it to `STORE` and removes the sidecar.

@@ -6,10 +6,7 @@
 //! writes and that hands its embeddings over as a `PatchStore`.
 
 pub mod file;
-/// The store's lock is the one lock of every output: [`crate::util::lock`].
-pub mod lock {
-    pub use crate::util::lock::{lock_path, OutputLock};
-}
+pub mod provenance;
 
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};

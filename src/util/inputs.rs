@@ -1,5 +1,6 @@
 //! Bounded reads: every input file is checked to be a regular file within a size limit
-//! before it is opened, because opening a FIFO blocks forever and a device never ends.
+//! before it is opened, because opening a FIFO blocks forever and a device never ends; and
+//! every image is decoded within one set of limits, whichever stage reads it.
 
 use crate::util::memory::{human_bytes, total_bytes};
 use crate::util::paths::file_kind;
@@ -9,6 +10,22 @@ use std::path::Path;
 /// The largest text input read whole (64 MiB): `site.toml`, `cameras.csv`, a clicks file,
 /// an experiment file. A bigger one is refused unread.
 pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+
+/// The longest image side a decoder is allowed to allocate for, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 32_768;
+/// The most bytes one decoded image may take (its header's width × height × channels ×
+/// bytes per sample): 512 MiB, e.g. a 16-bit RGBA image of 8 000 × 8 000 px. A batch decodes
+/// a few images at once, so this bounds the decoders' memory before they allocate.
+pub const MAX_DECODED_BYTES: u64 = 512 << 20;
+
+/// The decoder limits every image is read with ([`MAX_IMAGE_SIDE`], [`MAX_DECODED_BYTES`]).
+pub fn decoder_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    limits
+}
 
 /// Refuses a path that is not a regular file (a directory, FIFO, device or socket; a
 /// symlink is followed) or a file over `max_bytes`, before it is opened. `what` names the

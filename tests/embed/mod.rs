@@ -8,6 +8,7 @@
 
 mod cli;
 mod models;
+#[cfg(feature = "openvino")]
 mod openvino;
 mod photos;
 mod preprocess;

@@ -22,7 +22,7 @@
 
 use super::{fixture, have_onnxruntime, patch_moments, preprocess_path, write_images};
 use crate::common::{reefscout, tempdir};
-use reefscout::embed::inference::{Inference, Precision, Runtime};
+use reefscout::store::provenance::{Inference, Precision, Runtime};
 use reefscout::embed::openvino::{find_openvino, Model, INSTALL_HINT};
 use reefscout::store::file::{partial_path, PartialStore, StoreFile, StoreJob, StoreMeta};
 use std::path::{Path, PathBuf};
@@ -489,7 +489,7 @@ fn a_partial_store_of_another_runtime_is_not_resumed_or_discarded() {
     // A partial begun by `--runtime openvino --precision bf16` with one row done.
     let job = StoreJob {
         model: "tokens_reg4.onnx".into(),
-        model_sha256: reefscout::embed::file_sha256(&model).unwrap(),
+        model_sha256: reefscout::util::hash::file_sha256(&model).unwrap(),
         size: 28,
         patch_size: 14,
         images: vec![

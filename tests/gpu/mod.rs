@@ -5,6 +5,8 @@
 //! There is no silent skip: where no adapter can be created the tests fail, naming the
 //! driver to install.
 
+mod shaders;
+
 use crate::common::{rng, uniform};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

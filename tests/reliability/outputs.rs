@@ -15,7 +15,7 @@ use crate::common::{normal, reefscout, rng, tempdir};
 use crate::evaluate::write_exp;
 use rand::Rng;
 use reefscout::store::file::{PartialStore, StoreDtype, StoreJob, StoreMeta};
-use reefscout::store::lock::{lock_path, OutputLock};
+use reefscout::util::lock::{lock_path, OutputLock};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;

@@ -3,7 +3,7 @@
 
 use super::noise::{scale, to_u8, Rgb};
 use super::{Geometry, RenderSpec};
-use crate::report::write_atomic;
+use crate::util::atomic::write_atomic;
 use crate::site::manifest::CAMERAS_HEADER;
 use crate::{Error, Result};
 use image::codecs::jpeg::JpegEncoder;

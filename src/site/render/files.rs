@@ -2,7 +2,7 @@
 //! and its `site.toml`.
 
 use super::{habitat_label, Geometry, RenderSpec, SPECIES_LABELS};
-use crate::report::write_atomic;
+use crate::util::atomic::write_atomic;
 use crate::site::synthetic::{Habitat, SPECIES};
 use crate::{Error, Result};
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};

@@ -20,7 +20,7 @@ mod noise;
 mod textures;
 
 use super::synthetic::{Colony, GroundPlan, Habitat, SiteKind, SyntheticSpec, HABITAT_COUNT};
-use crate::report::write_atomic;
+use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use camera::{cameras_csv, place_cameras, write_images};
 use colonies::{colony_at, Hit, COLONY_REACH, SHADOW};
