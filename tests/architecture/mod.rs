@@ -241,9 +241,9 @@ impl CrateRoot {
                     modules.insert(m.ident.to_string());
                 }
                 syn::Item::Use(u) => {
+                    // At the root, `use a::b` is `crate::a::b`.
                     let mut c = Collector::new("crate", Vec::new());
-                    let mut prefix = Vec::new();
-                    c.use_tree(&mut prefix, &u.tree);
+                    c.use_tree(&mut vec!["crate".to_string()], &u.tree);
                     for r in c.refs {
                         reexports.insert(r.segs.last().unwrap().clone(), r.segs[0].clone());
                     }

@@ -256,6 +256,7 @@ fn demo_bad_input_is_one_line_without_backtrace_or_summary() {
     }
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn demo_curves_are_identical_on_cpu_and_gpu() {
     let dir = tempdir();
@@ -270,6 +271,7 @@ fn demo_curves_are_identical_on_cpu_and_gpu() {
     );
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
     let dir = tempdir();
@@ -290,4 +292,29 @@ fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
         stderr.lines().all(|l| l.starts_with("notice: ")),
         "{stderr}"
     );
+}
+
+/// A build without a feature refuses what needs it in one line, naming the feature.
+#[cfg(not(all(feature = "gpu", feature = "label")))]
+#[test]
+fn a_command_that_needs_a_left_out_feature_refuses_in_one_line() {
+    let dir = tempdir();
+    let out = dir.path().join("out");
+    let mut refusals = Vec::new();
+    if cfg!(not(feature = "gpu")) {
+        let args = ["demo", "--out", out.to_str().unwrap(), "--backend", "gpu"];
+        let want = "error: invalid setting --backend=gpu: this reefscout was built without the gpu feature";
+        refusals.push((reefscout(&args), want));
+    }
+    if cfg!(not(feature = "label")) {
+        let args = ["label", "--site", "x"];
+        let want = "error: label: this reefscout was built without the label feature";
+        refusals.push((reefscout(&args), want));
+    }
+    for (o, want) in refusals {
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{stderr}");
+        assert_eq!(stderr.trim_end(), want);
+    }
+    assert!(!out.exists());
 }

@@ -1405,8 +1405,11 @@ fn score_and_bench_refusals_name_their_flags_as_typed() {
     assert_refused(&o, &["invalid setting --shapes=0x0: known shapes"]);
     // One threshold where two are needed, shown as typed (not `[7.0]`).
     let two = "invalid setting --sigma=0.7: the survey needs two thresholds";
-    let o = reefscout(&["label", "--site", s(&site), "--sigma", "0.7"]);
-    assert_refused(&o, &[two]);
+    #[cfg(feature = "label")]
+    assert_refused(
+        &reefscout(&["label", "--site", s(&site), "--sigma", "0.7"]),
+        &[two],
+    );
     assert_refused(
         &simulate(&site, &tmp.path().join("o"), &["--sigma", "0.7"]),
         &[two],
