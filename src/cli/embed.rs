@@ -3,9 +3,9 @@
 //! directory exists, a runtime that has the precision) before the model is loaded or any
 //! image decoded; the work itself is [`crate::embed::run`].
 
-use crate::store::provenance::{Inference, Precision, Runtime};
 use crate::embed::{self, EmbedConfig};
 use crate::store::file::StoreDtype;
+use crate::store::provenance::{Inference, Precision, Runtime};
 use crate::{Error, Result};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};

@@ -9,8 +9,8 @@
 //! check and the patch-token slicing are [`super::onnx`]'s, so a model qualifies and its
 //! tokens are read exactly as with ONNX Runtime; only the runtime differs.
 
-use crate::store::provenance::Precision;
 use super::onnx::{check_interface, slice_patch_tokens, Outlet, PatchTokens};
+use crate::store::provenance::Precision;
 use crate::{Error, Result};
 use ::openvino::{
     Core, DeviceType, ElementType, InferRequest, Node, PartialShape, PropertyKey, RwPropertyKey,

@@ -405,12 +405,14 @@ fn nothing_outside_cli_imports_cli() {
             let rel = file.strip_prefix(root()).unwrap().to_path_buf();
             let mut c = Collector::new("reefscout", Vec::new());
             c.visit_file(&parse(&file));
-            offenders.extend(
-                c.refs
-                    .iter()
-                    .filter(|r| r.segs[0] == "cli")
-                    .map(|r| format!("{}:{}: reefscout::{}", rel.display(), r.line, r.segs.join("::"))),
-            );
+            offenders.extend(c.refs.iter().filter(|r| r.segs[0] == "cli").map(|r| {
+                format!(
+                    "{}:{}: reefscout::{}",
+                    rel.display(),
+                    r.line,
+                    r.segs.join("::")
+                )
+            }));
         }
     }
     assert!(

@@ -22,9 +22,9 @@
 
 use super::{fixture, have_onnxruntime, patch_moments, preprocess_path, write_images};
 use crate::common::{reefscout, tempdir};
-use reefscout::store::provenance::{Inference, Precision, Runtime};
 use reefscout::embed::openvino::{find_openvino, Model, INSTALL_HINT};
 use reefscout::store::file::{partial_path, PartialStore, StoreFile, StoreJob, StoreMeta};
+use reefscout::store::provenance::{Inference, Precision, Runtime};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 

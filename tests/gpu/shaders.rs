@@ -47,7 +47,11 @@ fn every_wgsl_file_is_a_kernel_and_validates() {
         } else {
             src
         };
-        assert_eq!(kernel.source(), want, "{name} differs from its include_str!");
+        assert_eq!(
+            kernel.source(),
+            want,
+            "{name} differs from its include_str!"
+        );
         validate(&name, &want);
         seen += 1;
     }

@@ -10,10 +10,10 @@ use crate::common::{reefscout, rng, tempdir};
 use crate::embed::{fixture, have_onnxruntime, write_images};
 use rand::Rng;
 use reefscout::embed::{integrity::fingerprint, list_images};
-use reefscout::util::hash::file_sha256;
 use reefscout::store::file::{
     partial_path, progress_path, PartialStore, StoreDtype, StoreFile, StoreJob, StoreMeta,
 };
+use reefscout::util::hash::file_sha256;
 use reefscout::util::lock::{lock_path, OutputLock};
 use std::path::Path;
 use std::process::Output;

@@ -3,8 +3,8 @@
 
 use super::noise::{scale, to_u8, Rgb};
 use super::{Geometry, RenderSpec};
-use crate::util::atomic::write_atomic;
 use crate::site::manifest::CAMERAS_HEADER;
+use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use image::codecs::jpeg::JpegEncoder;
 use image::ExtendedColorType;

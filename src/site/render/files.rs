@@ -2,8 +2,8 @@
 //! and its `site.toml`.
 
 use super::{habitat_label, Geometry, RenderSpec, SPECIES_LABELS};
-use crate::util::atomic::write_atomic;
 use crate::site::synthetic::{Habitat, SPECIES};
+use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
