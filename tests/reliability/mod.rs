@@ -66,7 +66,7 @@ pub fn plant_stale_lock(out: &std::path::Path) -> u32 {
     let dead_pid = dead.id();
     dead.wait().unwrap();
     std::fs::write(
-        reefscout::store::lock::lock_path(out),
+        reefscout::util::lock::lock_path(out),
         format!("{dead_pid}\n"),
     )
     .unwrap();

@@ -44,7 +44,7 @@ fn assert_no_store(out: &Path) {
         out.to_path_buf(),
         partial_path(out),
         progress_path(out),
-        reefscout::store::lock::lock_path(out),
+        reefscout::util::lock::lock_path(out),
     ] {
         assert!(!p.exists(), "{} was left", p.display());
     }
