@@ -32,6 +32,8 @@ pub struct ScoreArgs {
     pub backend: BackendChoice,
     /// Output safetensors: `class` [n,P] u8, `score` [n,P] f32, `counts` [n,C] u32,
     /// `block_counts` [n,split,split,C] u32. Written atomically.
+    // The brackets are tensor shapes in `--help`, not links.
+    #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub out: PathBuf,
 }

@@ -6,7 +6,7 @@
 //! builds with the `gpu` feature). Both return identical class decisions: any patch whose
 //! f32 score lies within `epsilon` of a threshold or of a class tie is re-decided here in
 //! f64 ([`decide_exact`]), so float summation order never changes a decision. Engines share
-//! that fix-up ([`decide`]); an engine whose first pass is coarser (the AMX bf16 engine,
+//! that fix-up ([`decide`](mod@decide)); an engine whose first pass is coarser (the AMX bf16 engine,
 //! [`amx`]) widens the band to its proven error bound ([`ScoreEngine::epsilon`]).
 
 pub mod amx;

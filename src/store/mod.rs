@@ -2,7 +2,7 @@
 //!
 //! Every engine scores against a `PatchStore`, so the checks that make scoring well defined
 //! (finite values, a square patch grid) happen once, here, and each patch's inverse norm is
-//! computed once instead of per exemplar pair. [`file`] is the on-disk store that `embed`
+//! computed once instead of per exemplar pair. [`file`](mod@file) is the on-disk store that `embed`
 //! writes and that hands its embeddings over as a `PatchStore`.
 
 pub mod file;

@@ -144,7 +144,7 @@ fn round_up(e: f64) -> f32 {
 }
 
 /// Thresholds and takes the argmax of per-class bf16 scores `s` with per-class error
-/// bounds `e`, as [`super::super::decide`] does, and says whether the outcome could differ
+/// bounds `e`, as [`super::super::decide`](mod@super::super::decide) does, and says whether the outcome could differ
 /// for the exact scores: some score within its bound of its threshold, or two thresholded
 /// scores within the sum of their bounds (an exact tie goes to the lower class).
 pub fn decide_banded(s: &[f32], sigma: &[f32], e: &[f32]) -> super::super::Decision {

@@ -6,7 +6,7 @@
 //! exemplar set once (cached in the set). Every score carries the proven per-row error
 //! bound of [`bf16`]; a patch whose bf16 scores could decide differently within it is
 //! re-scored in f32 as the fp32 engine does, and re-decided in f64 where the f32 scores are
-//! within the f32 epsilon ([`super::decide`]). `class_maxima` re-scores in f32 each row's
+//! within the f32 epsilon ([`super::decide`](mod@super::decide)). `class_maxima` re-scores in f32 each row's
 //! exemplars that can be its class's max (bf16 dot within twice the bound of the best), so
 //! its values are f32-accurate and callers (the simulator's pair cache) decide within the
 //! f32 epsilon, not the much wider bf16 band. Work is split into (image, row chunk) rayon

@@ -6,11 +6,11 @@
 //! column ranges, the patch rows of each job become tasks of the fused kernel (one dispatch
 //! per patch slab), a counts kernel follows, and one readback returns classes, scores and
 //! counts. Patches that lie within epsilon of a threshold or a tie are re-decided on the
-//! host in f64 through the shared [`crate::score::decide`], so the decisions equal the CPU
+//! host in f64 through the shared [`crate::score::decide`](mod@crate::score::decide), so the decisions equal the CPU
 //! engine's.
 //!
 //! Normalisation happens on upload, never per pair: exemplar rows are the unit rows of
-//! [`ExemplarSet::unit`], and each patch's `1/‖x‖` comes from [`PatchStore`] (computed once
+//! [`ExemplarSet::unit`](crate::score::ExemplarSet::unit), and each patch's `1/‖x‖` comes from [`PatchStore`] (computed once
 //! in f64), and scales the max of raw dots in the kernel's epilogue.
 //!
 //! The store is streamed in slabs of whole rows that each fit one storage binding and one

@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use textures::{habitat_at, habitat_colour, Lattice};
 
-/// Label values of [`SPECIES`] in `labels.png`.
+/// Label values of [`SPECIES`](crate::site::synthetic::SPECIES) in `labels.png`.
 pub const SPECIES_LABELS: [u8; 3] = [1, 2, 3];
 
 /// The label value of a habitat in `labels.png`: 10 + its index.
