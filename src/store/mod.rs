@@ -2,14 +2,11 @@
 //!
 //! Every engine scores against a `PatchStore`, so the checks that make scoring well defined
 //! (finite values, a square patch grid) happen once, here, and each patch's inverse norm is
-//! computed once instead of per exemplar pair. [`file`] is the on-disk store that `embed`
+//! computed once instead of per exemplar pair. [`file`](mod@file) is the on-disk store that `embed`
 //! writes and that hands its embeddings over as a `PatchStore`.
 
 pub mod file;
-/// The store's lock is the one lock of every output: [`crate::util::lock`].
-pub mod lock {
-    pub use crate::util::lock::{lock_path, OutputLock};
-}
+pub mod provenance;
 
 use crate::{Error, Result};
 use std::sync::atomic::{AtomicU64, Ordering};

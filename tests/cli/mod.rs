@@ -268,6 +268,7 @@ fn demo_bad_input_is_one_line_without_backtrace_or_summary() {
     }
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn demo_curves_are_identical_on_cpu_and_gpu() {
     let dir = tempdir();
@@ -282,6 +283,7 @@ fn demo_curves_are_identical_on_cpu_and_gpu() {
     );
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn demo_auto_backend_gives_one_notice_on_a_cpu_adapter() {
     let dir = tempdir();
@@ -379,4 +381,28 @@ fn evaluate_on_the_demo_preset_gives_the_demos_curves() {
     );
     assert_eq!(got.len(), want.len());
     assert!(got == want, "evaluate's curves differ from the demo's");
+
+/// A build without a feature refuses what needs it in one line, naming the feature.
+#[cfg(not(all(feature = "gpu", feature = "label")))]
+#[test]
+fn a_command_that_needs_a_left_out_feature_refuses_in_one_line() {
+    let dir = tempdir();
+    let out = dir.path().join("out");
+    let mut refusals = Vec::new();
+    if cfg!(not(feature = "gpu")) {
+        let args = ["demo", "--out", out.to_str().unwrap(), "--backend", "gpu"];
+        let want = "error: invalid setting --backend=gpu: this reefscout was built without the gpu feature";
+        refusals.push((reefscout(&args), want));
+    }
+    if cfg!(not(feature = "label")) {
+        let args = ["label", "--site", "x"];
+        let want = "error: label: this reefscout was built without the label feature";
+        refusals.push((reefscout(&args), want));
+    }
+    for (o, want) in refusals {
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{stderr}");
+        assert_eq!(stderr.trim_end(), want);
+    }
+    assert!(!out.exists());
 }

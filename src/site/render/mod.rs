@@ -20,7 +20,7 @@ mod noise;
 mod textures;
 
 use super::synthetic::{Colony, GroundPlan, Habitat, SiteKind, SyntheticSpec, HABITAT_COUNT};
-use crate::report::write_atomic;
+use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use camera::{cameras_csv, place_cameras, write_images};
 use colonies::{colony_at, Hit, COLONY_REACH, SHADOW};
@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use textures::{habitat_at, habitat_colour, Lattice};
 
-/// Label values of [`SPECIES`] in `labels.png`.
+/// Label values of [`SPECIES`](crate::site::synthetic::SPECIES) in `labels.png`.
 pub const SPECIES_LABELS: [u8; 3] = [1, 2, 3];
 
 /// The label value of a habitat in `labels.png`: 10 + its index.
