@@ -381,6 +381,7 @@ fn evaluate_on_the_demo_preset_gives_the_demos_curves() {
     );
     assert_eq!(got.len(), want.len());
     assert!(got == want, "evaluate's curves differ from the demo's");
+}
 
 /// A build without a feature refuses what needs it in one line, naming the feature.
 #[cfg(not(all(feature = "gpu", feature = "label")))]
