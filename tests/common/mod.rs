@@ -83,7 +83,8 @@ pub fn shown_defaults(help: &str) -> Vec<(String, String)> {
     let mut flag: Option<String> = None;
     for line in help.lines() {
         let t = line.trim_start();
-        if t.starts_with('-') {
+        // A flag's line; "- name: help" lines list a flag's possible values.
+        if t.starts_with('-') && !t.starts_with("- ") {
             flag = t
                 .split([' ', ','])
                 .find(|w| w.starts_with("--"))
