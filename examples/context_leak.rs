@@ -22,7 +22,7 @@ fn main() -> reefscout::Result<()> {
     let seed: u64 = std::env::args()
         .nth(2)
         .map_or(0, |s| s.parse().expect("a seed"));
-    let kind = <SiteKind as clap::ValueEnum>::from_str(&name, false).expect("a site kind");
+    let kind = SiteKind::from_name(&name).expect("a site kind");
     let site = generate(&SyntheticSpec {
         dim: 384,
         ..SyntheticSpec::new(kind)

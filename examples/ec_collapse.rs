@@ -51,7 +51,7 @@ fn args() -> Args {
     while let Some(flag) = it.next() {
         let value = it.next().unwrap_or_else(|| panic!("{flag} needs a value"));
         match flag.as_str() {
-            "--site" => a.site = <SiteKind as clap::ValueEnum>::from_str(&value, false).unwrap(),
+            "--site" => a.site = SiteKind::from_name(&value).unwrap(),
             "--seed" => a.seed = value.parse().unwrap(),
             "--trials" => a.trials = value.parse().unwrap(),
             "--tau" => a.tau = value.parse().unwrap(),

@@ -51,7 +51,7 @@ fn main() -> reefscout::Result<()> {
         args.len() >= 5,
         "usage: SITE TRIALS SIGNAL BUFFER VARIANT..."
     );
-    let kind = <SiteKind as clap::ValueEnum>::from_str(&args[0], false).expect("a site kind");
+    let kind = SiteKind::from_name(&args[0]).expect("a site kind");
     let trials: usize = args[1].parse().expect("trials");
     let signal = Signal::ALL
         .into_iter()

@@ -16,6 +16,7 @@
 //! - `label`: the operator's label page, served over HTTP (the `label` feature);
 //! - [`cli`]: the subcommands.
 
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod embed;
 pub mod error;

@@ -7,6 +7,8 @@ use crate::sim::SimConfig;
 use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
 use crate::survey::scorer::Thresholds;
+use crate::util::choice::Choice;
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use std::sync::OnceLock;
 
 /// `list` joined with commas, as a list flag is typed: the text of a list default.
@@ -28,7 +30,7 @@ pub fn sigma_default() -> &'static str {
 #[derive(Debug, Clone, clap::Args)]
 pub struct SurveyArgs {
     /// What a greedy trial boxed in by visited cells does.
-    #[arg(long, value_enum, default_value_t = StuckRule::default())]
+    #[arg(long, value_parser = choice::<StuckRule>(), default_value_t = StuckRule::default())]
     pub stuck: StuckRule,
     /// Context patches sampled per buffer update, K.
     #[arg(long, default_value_t = ContextParams::DEFAULT_K)]
@@ -71,7 +73,7 @@ impl SigmaArgs {
 #[derive(Debug, Clone, clap::Args)]
 pub struct BackendArgs {
     /// Scoring backend: wgpu on a hardware GPU, the CPU engine otherwise (auto).
-    #[arg(long, value_enum, default_value_t = BackendChoice::default())]
+    #[arg(long, value_parser = choice::<BackendChoice>(), default_value_t = BackendChoice::default())]
     pub backend: BackendChoice,
 }
 
@@ -109,4 +111,44 @@ pub fn check_trials(trials: usize) -> crate::Result<()> {
         return Err(crate::Error::config("--trials", 0, "must be ≥ 1"));
     }
     Ok(())
+}
+
+/// A flag's values from a library [`Choice`]: its names, each with its help line, parsed
+/// as clap parses any list of possible values (the same messages for a wrong one).
+#[derive(Clone)]
+pub struct ChoiceParser<T>(std::marker::PhantomData<T>);
+
+/// The value parser of a flag that takes one of `T`'s names.
+pub fn choice<T: Choice>() -> ChoiceParser<T> {
+    ChoiceParser(std::marker::PhantomData)
+}
+
+impl<T: Choice> ChoiceParser<T> {
+    fn possible(&self) -> Vec<PossibleValue> {
+        T::every()
+            .iter()
+            .map(|v| match v.choice_help() {
+                "" => PossibleValue::new(v.choice_name()),
+                help => PossibleValue::new(v.choice_name()).help(help),
+            })
+            .collect()
+    }
+}
+
+impl<T: Choice> clap::builder::TypedValueParser for ChoiceParser<T> {
+    type Value = T;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<T, clap::Error> {
+        let name = PossibleValuesParser::new(self.possible()).parse_ref(cmd, arg, value)?;
+        Ok(T::from_choice_name(&name).expect("a possible value names a choice"))
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = PossibleValue> + '_>> {
+        Some(Box::new(self.possible().into_iter()))
+    }
 }

@@ -3,7 +3,7 @@
 //! the one table the criterion benches use too, optionally beside a numpy baseline measured
 //! in the same run.
 
-use super::args::list_text;
+use super::args::{choice, list_text};
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::score::bench::{
     bench_engine, numpy_baseline, select_shapes, Baseline, BenchRecord, DEFAULT_BACKENDS,
@@ -25,7 +25,7 @@ fn backends_default() -> &'static str {
 pub struct BenchArgs {
     /// Backends to time, comma-separated (`cpu`, `gpu`; `gpu` uses any adapter, lavapipe
     /// included, and is skipped with a notice where none exists). Default: both.
-    #[arg(long, value_delimiter = ',', default_value = backends_default())]
+    #[arg(long, value_delimiter = ',', value_parser = choice::<BackendChoice>(), default_value = backends_default())]
     pub backends: Vec<BackendChoice>,
     /// Only the shapes with these names (default: every shape of the table).
     #[arg(long, value_delimiter = ',')]
@@ -34,7 +34,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = DEFAULT_REPS)]
     pub reps: usize,
     /// Also time a baseline in the same run.
-    #[arg(long)]
+    #[arg(long, value_parser = choice::<Baseline>())]
     pub baseline: Option<Baseline>,
     /// Write the records as a JSON list to this file.
     #[arg(long)]

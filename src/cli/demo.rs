@@ -1,7 +1,7 @@
 //! `reefscout demo`: the embedded default experiment, end to end. Parses the flags into a
 //! [`DemoConfig`] and runs [`crate::experiment::demo`].
 
-use super::args::{check_trials, list_text, BackendArgs, CacheArgs, SeedArgs, SurveyArgs};
+use super::args::{check_trials, choice, list_text, BackendArgs, CacheArgs, SeedArgs, SurveyArgs};
 use crate::experiment::demo::{self, run_into_folder, synthetic_defaults, DemoConfig};
 use crate::report;
 use crate::score::backend::make_engine;
@@ -34,7 +34,7 @@ pub struct DemoArgs {
     /// Sites to run (default: the paper's two, sparse and uniform; also patchy, drift).
     #[arg(
         long,
-        value_enum,
+        value_parser = choice::<SiteKind>(),
         value_delimiter = ',',
         default_value = sites_default()
     )]

@@ -3,6 +3,7 @@
 //! directory exists, a runtime that has the precision) before the model is loaded or any
 //! image decoded; the work itself is [`crate::embed::run`].
 
+use super::args::choice;
 use crate::embed::{self, EmbedConfig};
 use crate::store::file::StoreDtype;
 use crate::store::provenance::{Inference, Precision, Runtime};
@@ -34,11 +35,11 @@ pub struct EmbedArgs {
     #[arg(long)]
     pub f16: bool,
     /// The runtime that runs the model: ONNX Runtime, or OpenVINO (`pip install openvino`).
-    #[arg(long, value_enum, default_value_t = Inference::default().runtime)]
+    #[arg(long, value_parser = choice::<Runtime>(), default_value_t = Inference::default().runtime)]
     pub runtime: Runtime,
     /// The model's arithmetic: f32, or bf16 (with `--runtime openvino`; AMX where the CPU
     /// has it). The store stays f32 (or f16 with `--f16`).
-    #[arg(long, value_enum, default_value_t = Inference::default().precision)]
+    #[arg(long, value_parser = choice::<Precision>(), default_value_t = Inference::default().precision)]
     pub precision: Precision,
 }
 

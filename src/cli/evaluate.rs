@@ -2,6 +2,7 @@
 //! run (a shard of) an experiment's units, list its plan, write its Slurm scripts, or merge
 //! its report.
 
+use super::args::choice;
 use crate::experiment::evaluate::{
     self as ev,
     session::{self, Experiment},
@@ -29,7 +30,7 @@ pub struct EvaluateArgs {
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
     /// Scoring backend; overrides the file's `backend`.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<BackendChoice>())]
     pub backend: Option<BackendChoice>,
     /// Memory cap of the simulator's pair-score cache per unit, in MiB (default 4096, or
     /// half this machine's memory if less);

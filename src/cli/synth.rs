@@ -1,6 +1,7 @@
 //! `reefscout synth`: renders the embedded synthetic reef as a site directory of imagery
 //! (orthomosaic, labels, one JPEG per cell, cameras.csv, site.toml) for the real pipeline.
 
+use super::args::choice;
 use crate::sim::SimConfig;
 use crate::site::render::{render_site, RenderSpec};
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
@@ -10,7 +11,7 @@ use std::time::Instant;
 #[derive(Debug, Clone, clap::Args)]
 pub struct SynthArgs {
     /// Which synthetic site to render (sparse, uniform, patchy or drift).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<SiteKind>())]
     pub site: SiteKind,
     /// Site directory to write (created if missing; files are overwritten).
     #[arg(long)]

@@ -12,7 +12,7 @@ use crate::{Error, Result};
 
 /// What `--backend` asks for. A build without the `gpu` feature refuses `gpu` in one line,
 /// and `auto` there is the fp32 CPU engine, with a notice.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackendChoice {
     /// wgpu on a hardware GPU; otherwise the fp32 CPU engine, with a notice.
     #[default]
@@ -46,9 +46,16 @@ impl BackendChoice {
 
     /// The choice named `name` (as [`Self::name`] spells it).
     pub fn from_name(name: &str) -> Option<BackendChoice> {
-        Self::ALL.into_iter().find(|b| b.name() == name)
+        <Self as crate::util::choice::Choice>::from_choice_name(name)
     }
 }
+
+crate::util::choice::named_choice!(BackendChoice, {
+    BackendChoice::Auto => "wgpu on a hardware GPU; otherwise the fp32 CPU engine, with a notice",
+    BackendChoice::Gpu => "wgpu on any adapter, a CPU one such as lavapipe included; an error where none exists",
+    BackendChoice::Cpu => "The fastest exact CPU engine: AMX bf16 where the CPU and oneDNN allow it, otherwise the fp32 engine; one notice says which",
+    BackendChoice::CpuF32 => "The fp32 CPU engine, always",
+});
 
 /// The fastest exact CPU engine and the one notice saying which it is: the AMX bf16 engine
 /// unless `REEFSCOUT_NO_AMX=1`, AMX is absent or oneDNN cannot load; else the fp32 one.

@@ -171,11 +171,25 @@ pub struct BenchRecord {
 }
 
 /// Which baseline to run beside the engines.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Baseline {
     /// `python3 tools/numpy_baseline.py`: `x @ q.T`, per-class max, argmax.
     Numpy,
 }
+
+impl Baseline {
+    pub const ALL: [Baseline; 1] = [Baseline::Numpy];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Baseline::Numpy => "numpy",
+        }
+    }
+}
+
+crate::util::choice::named_choice!(Baseline, {
+    Baseline::Numpy => "`python3 tools/numpy_baseline.py`: `x @ q.T`, per-class max, argmax",
+});
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);

@@ -36,7 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// Which embedded site.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SiteKind {
     Sparse,
     Uniform,
@@ -57,7 +57,7 @@ impl SiteKind {
     }
     /// The kind named `name` (as [`Self::name`] spells it).
     pub fn from_name(name: &str) -> Option<SiteKind> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
+        <Self as crate::util::choice::Choice>::from_choice_name(name)
     }
     /// Every embedded site.
     pub const ALL: [SiteKind; 4] = [
@@ -69,6 +69,13 @@ impl SiteKind {
     /// The two sites shaped like the paper's (the demo's default).
     pub const PAPER: [SiteKind; 2] = [SiteKind::Sparse, SiteKind::Uniform];
 }
+
+crate::util::choice::named_choice!(SiteKind, {
+    SiteKind::Sparse => "",
+    SiteKind::Uniform => "",
+    SiteKind::Patchy => "Reef patches across wide featureless gaps",
+    SiteKind::Drift => "Habitat associations that change from west to east",
+});
 
 /// The three target species, in the order of every per-species array.
 pub const SPECIES: [&str; 3] = ["gorgonia", "orbicella", "antillogorgia"];

@@ -4,17 +4,18 @@
 use crate::{Error, Result};
 
 /// The runtime that runs the ONNX model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Runtime {
     /// ONNX Runtime's CPU provider (f32 only).
     #[default]
     Ort,
     /// OpenVINO's CPU plugin (f32, or bf16 on AMX / AVX-512 BF16).
-    #[value(name = "openvino")]
     OpenVino,
 }
 
 impl Runtime {
+    pub const ALL: [Runtime; 2] = [Runtime::Ort, Runtime::OpenVino];
+
     pub fn name(self) -> &'static str {
         match self {
             Runtime::Ort => "ort",
@@ -31,7 +32,7 @@ impl Runtime {
 }
 
 /// The precision the model's arithmetic runs in (inputs and outputs stay f32).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Precision {
     #[default]
     F32,
@@ -39,6 +40,8 @@ pub enum Precision {
 }
 
 impl Precision {
+    pub const ALL: [Precision; 2] = [Precision::F32, Precision::Bf16];
+
     pub fn name(self) -> &'static str {
         match self {
             Precision::F32 => "f32",
@@ -54,6 +57,16 @@ impl Precision {
         }
     }
 }
+
+crate::util::choice::named_choice!(Runtime, {
+    Runtime::Ort => "ONNX Runtime's CPU provider (f32 only)",
+    Runtime::OpenVino => "OpenVINO's CPU plugin (f32, or bf16 on AMX / AVX-512 BF16)",
+});
+
+crate::util::choice::named_choice!(Precision, {
+    Precision::F32 => "",
+    Precision::Bf16 => "",
+});
 
 /// A runtime and a precision: what made a store's rows. The default, ONNX Runtime in f32,
 /// is what every store made before these fields existed was made with.

@@ -84,7 +84,7 @@ impl Default for SignalWeights {
 }
 
 /// What the greedy policy does when it is boxed in by visited cells.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub enum StuckRule {
     /// A seeded random step to any in-grid neighbour (default).
     #[default]
@@ -106,9 +106,14 @@ impl StuckRule {
 
     /// The rule named `name` (as [`Self::name`] spells it).
     pub fn from_name(name: &str) -> Option<StuckRule> {
-        Self::ALL.into_iter().find(|r| r.name() == name)
+        <Self as crate::util::choice::Choice>::from_choice_name(name)
     }
 }
+
+crate::util::choice::named_choice!(StuckRule, {
+    StuckRule::RandomStep => "A seeded random step to any in-grid neighbour (default)",
+    StuckRule::NearestUnvisited => "One step toward the nearest unvisited cell (Chebyshev distance, lowest index on ties)",
+});
 
 /// The typed name of a policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

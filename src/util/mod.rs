@@ -3,6 +3,7 @@
 //! memory check, seed derivation and the sha256 helper. Everything here sits upstream of every other module.
 
 pub mod atomic;
+pub mod choice;
 pub mod dylib;
 pub mod folder;
 pub mod hash;

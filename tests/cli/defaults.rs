@@ -4,7 +4,6 @@
 //! until it has an entry.
 
 use crate::common::{every_command, reefscout, shown_defaults};
-use clap::ValueEnum;
 use reefscout::embed::inference::Inference;
 use reefscout::embed::EmbedConfig;
 use reefscout::experiment::demo::{preset, synthetic_defaults};
@@ -20,14 +19,12 @@ use reefscout::survey::context::ContextParams;
 use reefscout::survey::policy::VEHICLE_POLICY;
 use reefscout::survey::scorer::Thresholds;
 use reefscout::survey::SurveyParams;
+use reefscout::util::choice::Choice;
 use std::collections::BTreeMap;
 
-/// A value-enum value as `--help` names it.
-fn name<T: ValueEnum>(v: T) -> String {
-    v.to_possible_value()
-        .expect("a visible value")
-        .get_name()
-        .to_string()
+/// A choice's value as `--help` names it.
+fn name<T: Choice>(v: T) -> String {
+    v.choice_name().to_string()
 }
 
 /// A list as it is typed, comma-separated.
