@@ -12,6 +12,8 @@
 //! - [`score`]: cosine-max, thresholds, argmax and counts (Eq. 4–8), behind one engine trait;
 //! - [`survey`]: exemplars from clicks, the context buffer (Eq. 9–11), the planners;
 //! - [`sim`]: trials in lockstep and reward curves;
+//! - [`import`]: readers of a real survey's files (Metashape cameras, GeoTIFFs, TagLab,
+//!   CoralNet) and the geometry between them;
 //! - [`report`]: CSV, JSON, tables, reward plots, per-cell heatmaps and scatters;
 //! - [`label`]: the operator's label page, served over HTTP;
 //! - [`cli`]: the subcommands.
@@ -20,6 +22,7 @@ pub mod cli;
 pub mod embed;
 pub mod error;
 pub mod experiment;
+pub mod import;
 pub mod label;
 pub mod report;
 pub mod score;

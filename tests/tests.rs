@@ -7,6 +7,7 @@ mod common;
 mod embed;
 mod evaluate;
 mod gpu;
+mod import;
 mod label;
 mod online;
 mod pipeline;

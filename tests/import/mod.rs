@@ -1,0 +1,3 @@
+//! The importer's readers against real files and GDAL's own tools.
+
+mod metashape;
