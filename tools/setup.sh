@@ -5,7 +5,8 @@
 # browser test drives it headless; Firefox ESR and Python's websockets for the same check
 # in Firefox), and from PyPI onnxruntime, oneDNN (the AMX bf16 scoring engine loads its
 # libdnnl.so.3), OpenVINO (`embed --runtime openvino` loads its libopenvino_c.so) and onnx
-# (an embed test builds a small ViT with tools/make_vit_random.py).
+# (an embed test builds a small ViT with tools/make_vit_random.py), and GDAL's command-line
+# tools and Python bindings (gdal-bin, python3-gdal: the import tests' oracle).
 # Safe to run again: it skips what is already there.
 set -euo pipefail
 export DEBIAN_FRONTEND=noninteractive
@@ -25,6 +26,10 @@ fi
 if [ ! -x /usr/bin/firefox-esr ]; then
     sudo_if_needed apt-get update -qq
     sudo_if_needed apt-get install -y -qq firefox-esr >/dev/null
+fi
+if ! command -v gdalinfo >/dev/null 2>&1 || ! command -v gdaltransform >/dev/null 2>&1 || ! command -v gdallocationinfo >/dev/null 2>&1 || ! /usr/bin/python3 -c "from osgeo import gdal" >/dev/null 2>&1; then
+    sudo_if_needed apt-get update -qq
+    sudo_if_needed apt-get install -y -qq gdal-bin python3-gdal >/dev/null
 fi
 if ! python3 -c "import websockets" >/dev/null 2>&1; then
     python3 -m pip install -q websockets==17.4

@@ -7,4 +7,5 @@
 //! nothing from `experiment`, `report`, `cli` or `label`.
 
 pub mod crs;
+pub mod geotiff;
 pub mod metashape;
