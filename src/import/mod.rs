@@ -9,3 +9,4 @@
 pub mod crs;
 pub mod geotiff;
 pub mod metashape;
+pub mod taglab;

@@ -4,3 +4,4 @@ mod crs;
 mod gdal;
 mod geotiff;
 mod metashape;
+mod taglab;
