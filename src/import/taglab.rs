@@ -337,7 +337,7 @@ fn ring(c: &RawContour) -> std::result::Result<Vec<[f64; 2]>, String> {
 
 fn undelta(v: impl Iterator<Item = f64>) -> std::result::Result<Vec<[f64; 2]>, String> {
     let v: Vec<f64> = v.collect();
-    if v.len() % 2 != 0 {
+    if !v.len().is_multiple_of(2) {
         return Err(format!("has {} numbers, want pairs", v.len()));
     }
     let (mut x, mut y) = (0.0f64, 0.0f64);
