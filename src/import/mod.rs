@@ -6,7 +6,9 @@
 //! A layer above [`crate::site`] and [`crate::util`]: it uses those and [`crate::error`], and
 //! nothing from `experiment`, `report`, `cli` or `label`.
 
+pub mod coralnet;
 pub mod crs;
 pub mod geotiff;
 pub mod metashape;
+pub mod names;
 pub mod taglab;
