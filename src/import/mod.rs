@@ -8,6 +8,7 @@
 
 pub mod coralnet;
 pub mod crs;
+pub mod footprint;
 pub mod geotiff;
 pub mod metashape;
 pub mod names;

@@ -2,6 +2,7 @@
 
 use glam::DVec3;
 use reefscout::import::crs::{ecef_to_geodetic, enu_rotation};
+use reefscout::import::footprint::{footprint, Seafloor};
 use reefscout::import::metashape::{read_cameras, WorldFrame};
 use std::path::Path;
 
@@ -64,6 +65,31 @@ fn real_drone_camera_matches_its_measured_reference() {
     let off_nadir = down.angle_between(-DVec3::Z).to_degrees();
     eprintln!("optical axis {off_nadir:.3}° off nadir");
     assert!(off_nadir < 3.0, "{off_nadir}°");
+
+    // Its heading, from the estimated rotation in the local east-north-up frame, agrees with
+    // the drone's own measured yaw (179.9°; not used by the adjustment, rotation_enabled
+    // "false", and a drone's compass and gimbal are good to a few degrees): a nadir image's
+    // top edge points along the vehicle's yaw.
+    let enu = enu_rotation(g.x, g.y) * cam.rotation;
+    let f = footprint(
+        &cam.label,
+        DVec3::new(0.0, 0.0, g.z),
+        &enu,
+        k,
+        Seafloor::Altitude(100.0),
+    )
+    .unwrap();
+    eprintln!(
+        "heading {:.3}° against the measured yaw 179.9°",
+        f.heading_deg
+    );
+    assert!((f.heading_deg - 179.9).abs() < 3.0, "{}", f.heading_deg);
+    // At 100 m, 3956 px over f ≈ 3705 px: a side of about 107 m.
+    assert!(
+        (f.side_m - 3956.0 * 100.0 / 3705.7).abs() < 1.0,
+        "{}",
+        f.side_m
+    );
 
     // The digits' own effect: perturb every number of the camera and component transforms by
     // half its last written digit, with alternating signs, and the centre moves < 1e-6 m.
