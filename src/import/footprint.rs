@@ -71,7 +71,7 @@ pub fn footprint(
     }
     let hit = |z: f64| -> Result<(DVec3, f64)> {
         let t = (z - centre.z) / axis.z;
-        if !(t > 0.0) {
+        if t.is_nan() || t <= 0.0 {
             return Err(bad(format!(
                 "the seafloor (z = {z:.3}) is not below the camera (z = {:.3})",
                 centre.z
