@@ -12,4 +12,5 @@ pub mod footprint;
 pub mod geotiff;
 pub mod metashape;
 pub mod names;
+pub mod reference;
 pub mod taglab;

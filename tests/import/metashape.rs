@@ -4,6 +4,7 @@ use glam::DVec3;
 use reefscout::import::crs::{ecef_to_geodetic, enu_rotation};
 use reefscout::import::footprint::{footprint, Seafloor};
 use reefscout::import::metashape::{read_cameras, WorldFrame};
+use reefscout::import::reference::Angles;
 use std::path::Path;
 
 const REAL: &str = "/work/shared/data/metashape/cameras-2.0-drone.xml";
@@ -84,6 +85,16 @@ fn real_drone_camera_matches_its_measured_reference() {
         f.heading_deg
     );
     assert!((f.heading_deg - 179.9).abs() < 3.0, "{}", f.heading_deg);
+    // The whole rotation agrees with the reference's yaw, pitch and roll through the `ypr`
+    // rule of the reference CSV reader (about 1.8° apart: the compass and gimbal's error).
+    let ypr = Angles::Ypr.rotation([179.9, 0.1, 0.0]);
+    let d = ypr.transpose() * enu;
+    let apart = ((d.x_axis.x + d.y_axis.y + d.z_axis.z - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    eprintln!("estimated rotation {apart:.3}° from the measured yaw, pitch and roll");
+    assert!(apart < 3.0, "{apart}°");
     // At 100 m, 3956 px over f ≈ 3705 px: a side of about 107 m.
     assert!(
         (f.side_m - 3956.0 * 100.0 / 3705.7).abs() < 1.0,
