@@ -70,6 +70,9 @@ pub struct RasterInfo {
     pub tiled: bool,
     /// Tile size, or (width, rows per strip).
     pub chunk: (u32, u32),
+    /// Whether the samples are YCbCr (JPEG-compressed mosaics usually are); they are
+    /// converted to RGB as they are read.
+    pub ycbcr: bool,
 }
 
 impl RasterInfo {
@@ -274,6 +277,14 @@ impl GeoTiff {
             gt[3] -= 0.5 * gt[4] + 0.5 * gt[5];
         }
         let crs = raster_crs(&geokeys).map_err(|why| bad(format!("GeoKeyDirectory: {why}")))?;
+        let photometric = match tag(&mut decoder, Tag::PhotometricInterpretation)? {
+            Some(v) => v.into_u16().unwrap_or(1),
+            None => 1,
+        };
+        let ycbcr = photometric == 6;
+        if ycbcr && bands < 3 {
+            return Err(bad(format!("YCbCr with {bands} bands, want 3 or more")));
+        }
         let tiled = decoder.get_chunk_type() == ChunkType::Tile;
         let chunk = decoder.chunk_dimensions();
         let info = RasterInfo {
@@ -286,6 +297,7 @@ impl GeoTiff {
             pixel_is_point,
             tiled,
             chunk,
+            ycbcr,
         };
         Ok(GeoTiff {
             path: path.to_path_buf(),
@@ -384,6 +396,11 @@ impl GeoTiff {
                     result_len(&data)
                 ),
             ));
+        }
+        let mut data = data;
+        if self.info.ycbcr {
+            ycbcr_to_rgb(&mut data, self.info.bands as usize)
+                .map_err(|why| Error::format(&self.path, format!("chunk {index}: {why}")))?;
         }
         Ok((w, h, data))
     }
@@ -502,6 +519,22 @@ impl GeoTiff {
         }
         self.value_at_pixel(c.floor() as u32, r.floor() as u32, 0)
     }
+}
+
+/// JPEG's full-range YCbCr (JFIF, as libjpeg converts it for GDAL) to RGB, in place, on
+/// 8-bit samples; the `tiff` crate hands JPEG tiles over unconverted.
+fn ycbcr_to_rgb(d: &mut DecodingResult, bands: usize) -> std::result::Result<(), String> {
+    let DecodingResult::U8(v) = d else {
+        return Err("YCbCr samples deeper than 8 bits are not supported".into());
+    };
+    for px in v.chunks_exact_mut(bands) {
+        let (y, cb, cr) = (px[0] as f32, px[1] as f32 - 128.0, px[2] as f32 - 128.0);
+        let q = |x: f32| x.round().clamp(0.0, 255.0) as u8;
+        px[0] = q(y + 1.402 * cr);
+        px[1] = q(y - 0.344_136 * cb - 0.714_136 * cr);
+        px[2] = q(y + 1.772 * cb);
+    }
+    Ok(())
 }
 
 fn result_len(d: &DecodingResult) -> usize {

@@ -42,7 +42,7 @@ def make(name, w, h, bands, dtype, gt, proj, opts, nodata=None, point=False, hol
             blocks = a.reshape(h // 3, 3, w // 3, 3)
             out.append(np.nanmean(blocks, axis=(1, 3)))
         np.stack(out, axis=-1).astype('<f4').tofile(d + '/' + name + '.ovr.f32')
-        if nodata is None:
+        if nodata is None and 'COMPRESS=JPEG' not in opts:
             # GDAL's own average resampling agrees with the block mean (it rounds averages
             # of integer samples, hence half a unit).
             g = ds.ReadAsArray(buf_xsize=w // 3, buf_ysize=h // 3, buf_type=gdal.GDT_Float64, resample_alg=gdal.GRIORA_Average)
@@ -59,6 +59,8 @@ make('point.tif', 60, 45, 1, I16, [650000, 1.5, 0, 4400000, 0, -1.5], srs(32610)
 make('rotated.tif', 30, 24, 1, B, [650000, 0.8, 0.6, 4400000, 0.6, -0.8], srs(32633), ['TILED=YES', 'BLOCKXSIZE=16', 'BLOCKYSIZE=16'])
 make('local.tif', 33, 27, 1, B, [10, 0.25, 0, 50, 0, -0.25], 'LOCAL_CS["site",UNIT["metre",1]]', ['COMPRESS=LZW'])
 make('geographic.tif', 40, 30, 3, B, [-120.42, 1e-6, 0, 39.412, 0, -1e-6], srs(4326), ['COMPRESS=LZW'])
+make('jpeg-ycbcr.tif', 300, 210, 3, B, [500000, 0.05, 0, 8200000, 0, -0.05], srs(32755),
+     ['TILED=YES', 'BLOCKXSIZE=64', 'BLOCKYSIZE=64', 'COMPRESS=JPEG', 'PHOTOMETRIC=YCBCR', 'JPEG_QUALITY=95'])
 make('nogeo.tif', 8, 8, 1, B, None, None, [])
 make('nocrs.tif', 8, 8, 1, B, [0, 1, 0, 0, 0, 1], None, [])
 "#;
@@ -103,6 +105,7 @@ fn header_georeferencing_and_crs_match_gdalinfo() {
         "point.tif",
         "rotated.tif",
         "local.tif",
+        "jpeg-ycbcr.tif",
         "geographic.tif",
     ] {
         let path = dir.join(name);
@@ -250,6 +253,26 @@ fn overview_is_the_box_mean_and_reads_every_layout() {
             );
         }
     }
+    // JPEG in YCbCr, decoded by another JPEG decoder than GDAL's libjpeg: the box means
+    // agree to within a grey level or two (rounding in the colour conversion and chroma
+    // upsampling), not exactly.
+    let path = dir.join("jpeg-ycbcr.tif");
+    let mut t = GeoTiff::open(&path).unwrap();
+    let ov = t.overview(100).unwrap();
+    let bytes = std::fs::read(dir.join("jpeg-ycbcr.tif.ovr.f32")).unwrap();
+    let want: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    assert_eq!(want.len(), ov.values.len());
+    let worst = ov
+        .values
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    eprintln!("JPEG YCbCr overview: worst difference from GDAL's decode {worst:.3} grey levels");
+    assert!(worst < 2.5, "{worst}");
     // A raster smaller than the side comes back whole.
     let mut t = GeoTiff::open(&dir.join("local.tif")).unwrap();
     let ov = t.overview(1000).unwrap();
