@@ -128,9 +128,12 @@ pub struct GeoTiff {
     path: PathBuf,
     decoder: Decoder<BufReader<File>>,
     info: RasterInfo,
-    /// The last chunk decoded, for windowed reads.
-    cache: Option<(u32, DecodingResult)>,
+    /// Chunks decoded for windowed reads, most recent last, within [`CACHE_BYTES`].
+    cache: Vec<(u32, DecodingResult)>,
 }
+
+/// The decoded chunks kept for windowed reads (64 MiB; always at least the last one).
+pub const CACHE_BYTES: usize = 64 << 20;
 
 impl std::fmt::Debug for GeoTiff {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -303,7 +306,7 @@ impl GeoTiff {
             path: path.to_path_buf(),
             decoder,
             info,
-            cache: None,
+            cache: Vec::new(),
         })
     }
 
@@ -480,7 +483,7 @@ impl GeoTiff {
     }
 
     /// One band's value at a pixel; None outside the raster, for nodata and NaN. Reads only
-    /// the tile or strip that holds it (the last one read is kept).
+    /// the tile or strip that holds it; the chunks read last are kept, up to [`CACHE_BYTES`].
     pub fn value_at_pixel(&mut self, col: u32, row: u32, band: u16) -> Result<Option<f64>> {
         if col >= self.info.width || row >= self.info.height || band >= self.info.bands {
             return Ok(None);
@@ -491,13 +494,25 @@ impl GeoTiff {
         } else {
             row / th
         };
-        if self.cache.as_ref().map(|c| c.0) != Some(index) {
-            let (_, _, data) = self.decode(index)?;
-            self.cache = Some((index, data));
+        match self.cache.iter().position(|c| c.0 == index) {
+            Some(at) => {
+                let hit = self.cache.remove(at);
+                self.cache.push(hit);
+            }
+            None => {
+                let (_, _, data) = self.decode(index)?;
+                let bytes = result_bytes;
+                let mut total =
+                    bytes(&data) + self.cache.iter().map(|c| bytes(&c.1)).sum::<usize>();
+                while total > CACHE_BYTES && !self.cache.is_empty() {
+                    total -= bytes(&self.cache.remove(0).1);
+                }
+                self.cache.push((index, data));
+            }
         }
         let (x0, y0) = self.chunk_origin(index);
         let (cw, _) = self.decoder.chunk_data_dimensions(index);
-        let data = &self.cache.as_ref().expect("filled above").1;
+        let data = &self.cache.last().expect("pushed above").1;
         let i =
             (((row - y0) * cw + (col - x0)) as usize) * self.info.bands as usize + band as usize;
         let v = sample(data, i);
@@ -535,6 +550,16 @@ fn ycbcr_to_rgb(d: &mut DecodingResult, bands: usize) -> std::result::Result<(),
         px[2] = q(y + 1.772 * cb);
     }
     Ok(())
+}
+
+fn result_bytes(d: &DecodingResult) -> usize {
+    let each = match d {
+        DecodingResult::U8(_) | DecodingResult::I8(_) => 1,
+        DecodingResult::U16(_) | DecodingResult::I16(_) | DecodingResult::F16(_) => 2,
+        DecodingResult::U32(_) | DecodingResult::I32(_) | DecodingResult::F32(_) => 4,
+        DecodingResult::U64(_) | DecodingResult::I64(_) | DecodingResult::F64(_) => 8,
+    };
+    result_len(d) * each
 }
 
 fn result_len(d: &DecodingResult) -> usize {
