@@ -21,8 +21,9 @@ use roxmltree::{Document, Node};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// The largest camera XML read (512 MiB); one camera takes about 1 KiB.
-pub const MAX_XML_BYTES: u64 = 512 << 20;
+/// The largest camera XML read (256 MiB: a 4000-camera export is about 4 MiB, and the parsed
+/// tree takes a few times the text).
+pub const MAX_XML_BYTES: u64 = 256 << 20;
 
 /// Pinhole intrinsics in pixels, with the principal point measured from the image's
 /// top-left corner (pixel centres at half-integers), as OpenCV's `K` holds them.
