@@ -15,6 +15,7 @@
 //! Cameras that cannot be placed (no transform: not aligned; disabled; stereo slaves without
 //! a pose of their own) are skipped and counted by reason, with their labels.
 
+use crate::import::crs::Crs;
 use crate::{Error, Result};
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use roxmltree::{Document, Node};
@@ -89,6 +90,33 @@ pub struct Camera {
     /// Camera → world rotation (orthonormal, det +1); columns are the camera's x, y, z axes.
     pub rotation: DMat3,
     pub intrinsics: Intrinsics,
+}
+
+impl Camera {
+    /// The camera's centre and camera → grid rotation in `crs`, from the world frame the
+    /// export placed it in (`world`: the set's [`WorldFrame`], or what the caller knows it to
+    /// be where the file has no `<reference>`). A local frame passes through unchanged; an
+    /// ECEF one is converted, the rotation turned into the CRS's grid axes at the centre.
+    pub fn in_crs(&self, world: &WorldFrame, crs: Crs) -> Result<(DVec3, DMat3)> {
+        let why = |w: &str| Error::input(format!("camera {:?}", self.label), w.to_string());
+        match (world, crs) {
+            (WorldFrame::Local, Crs::Local) => Ok((self.centre, self.rotation)),
+            (WorldFrame::Local, _) => Err(why(
+                "placed in a local frame (LOCAL_CS), which converts to no geodetic CRS",
+            )),
+            (WorldFrame::Ecef, Crs::Local) => Err(why(
+                "placed in ECEF, which converts to no local frame; give the orthomosaic's CRS",
+            )),
+            (WorldFrame::Ecef, c) => {
+                let centre = c.from_ecef(self.centre)?;
+                let grid = c.grid_frame_at(self.centre)?;
+                Ok((centre, grid * self.rotation))
+            }
+            (WorldFrame::Unknown, _) => Err(why(
+                "the export has no <reference> CRS, so its world frame is unknown; say which it is",
+            )),
+        }
+    }
 }
 
 /// Why a camera was left out.
@@ -693,6 +721,53 @@ mod tests {
             "{e}"
         );
         assert!(!e.contains('\n'));
+    }
+
+    #[test]
+    fn an_ecef_camera_in_utm_keeps_its_place_and_turns_by_the_convergence() {
+        use crate::import::crs::{enu_rotation, geodetic_to_ecef};
+        // A nadir camera at 3° east of zone 10's central meridian, 45° N, its image's top
+        // to true north.
+        let g = DVec3::new(-120.0, 45.0, 50.0);
+        let ecef = geodetic_to_ecef(g);
+        let north_up = DMat3::from_cols(DVec3::X, -DVec3::Y, -DVec3::Z);
+        let cam = Camera {
+            id: 0,
+            label: "a".into(),
+            sensor_id: 0,
+            centre: ecef,
+            rotation: enu_rotation(g.x, g.y).transpose() * north_up,
+            intrinsics: Intrinsics {
+                width: 4,
+                height: 4,
+                fx: 1.0,
+                fy: 1.0,
+                skew: 0.0,
+                cx: 2.0,
+                cy: 2.0,
+                k: [0.0; 4],
+                p: [0.0; 2],
+            },
+        };
+        let utm = Crs::Utm {
+            zone: 10,
+            north: true,
+        };
+        let (p, r) = cam.in_crs(&WorldFrame::Ecef, utm).unwrap();
+        assert_eq!(p, utm.from_ecef(ecef).unwrap());
+        assert!((p.z - 50.0).abs() < 1e-6);
+        // Grid north lies 2.12° east of true north here, so true north is at grid bearing
+        // −2.12°: the image's top, seen on the grid.
+        let top = r * -DVec3::Y;
+        let bearing = top.x.atan2(top.y).to_degrees();
+        assert!((bearing + 2.1215).abs() < 0.01, "{bearing}");
+        assert!((r * DVec3::Z - -DVec3::Z).length() < 1e-9);
+        let e = cam
+            .in_crs(&WorldFrame::Unknown, utm)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no <reference> CRS"), "{e}");
+        assert!(cam.in_crs(&WorldFrame::Local, utm).is_err());
     }
 
     #[test]
