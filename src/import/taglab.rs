@@ -23,7 +23,9 @@
 //! rings by the even-odd rule (outer contour and holes together, so a hole's inside is
 //! outside), a crossing counted for an edge when the centre's y is in its half-open span
 //! [min y, max y). Regions later in the file paint over earlier ones; class `"Empty"`
-//! (TagLab's unassigned) and pixels under no region are 0.
+//! (TagLab's unassigned) and pixels under no region are 0. TagLab's own masks (OpenCV's
+//! `fillPoly` on vertices rounded to whole pixels, edges included) can differ from this
+//! along a region's border by up to a pixel; this rule is the one `gdal_rasterize` follows.
 
 use crate::{Error, Result};
 use serde::Deserialize;
