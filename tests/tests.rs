@@ -8,6 +8,7 @@ mod embed;
 mod evaluate;
 #[cfg(feature = "gpu")]
 mod gpu;
+mod import;
 #[cfg(feature = "label")]
 mod label;
 mod online;
