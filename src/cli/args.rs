@@ -8,7 +8,7 @@ use crate::survey::context::ContextParams;
 use crate::survey::policy::StuckRule;
 use crate::survey::scorer::Thresholds;
 use crate::util::choice::Choice;
-use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+use clap::builder::{PossibleValue, PossibleValuesParser};
 use std::sync::OnceLock;
 
 /// `list` joined with commas, as a list flag is typed: the text of a list default.

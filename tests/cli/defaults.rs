@@ -4,7 +4,7 @@
 //! until it has an entry.
 
 use crate::common::{every_command, reefscout, shown_defaults};
-use reefscout::embed::inference::Inference;
+use reefscout::store::provenance::Inference;
 use reefscout::embed::EmbedConfig;
 use reefscout::experiment::demo::{preset, synthetic_defaults};
 use reefscout::label::LabelConfig;
