@@ -4,7 +4,6 @@
 //! until it has an entry.
 
 use crate::common::{every_command, reefscout, shown_defaults};
-use reefscout::store::provenance::Inference;
 use reefscout::embed::EmbedConfig;
 use reefscout::experiment::demo::{preset, synthetic_defaults};
 use reefscout::label::LabelConfig;
@@ -15,6 +14,7 @@ use reefscout::score::ScoreParams;
 use reefscout::sim::SimConfig;
 use reefscout::site::render::RenderSpec;
 use reefscout::site::synthetic::{SiteKind, SyntheticSpec, VIT_S_DIM};
+use reefscout::store::provenance::Inference;
 use reefscout::survey::context::ContextParams;
 use reefscout::survey::policy::VEHICLE_POLICY;
 use reefscout::survey::scorer::Thresholds;

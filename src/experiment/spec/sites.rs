@@ -128,11 +128,7 @@ fn source(
     name: &str,
     seed: u64,
 ) -> Result<SiteSource> {
-    let given = [
-        ("synthetic", s.synthetic.as_ref().map(|v| v.span())),
-        ("rendered", s.rendered.as_ref().map(|v| v.span())),
-        ("dir", s.dir.as_ref().map(|v| v.span())),
-    ];
+    let given = ["synthetic", "rendered", "dir"].map(|k| (k, key_span(s, k)));
     let mut given = given.into_iter().filter_map(|(k, sp)| Some((k, sp?)));
     let Some((first, _)) = given.next() else {
         return Err(cx.err(
@@ -148,29 +144,10 @@ fn source(
             format!("give one of synthetic, rendered or dir, not both {first} and {second}"),
         ));
     }
-    let only = |keys: &[(&str, Option<std::ops::Range<usize>>)], what: &str| match keys
-        .iter()
-        .find(|(_, sp)| sp.is_some())
-    {
-        Some((key, Some(sp))) => Err(cx.err(sp, key, format!("applies to {what} only"))),
-        _ => Ok(()),
-    };
-    let synthetic_keys = [
-        ("site.dim", s.dim.as_ref().map(|v| v.span())),
-        ("site.patch_side", s.patch_side.as_ref().map(|v| v.span())),
-    ];
-    let rendered_keys = [
-        ("site.site_m", s.site_m.as_ref().map(|v| v.span())),
-        ("site.image_px", s.image_px.as_ref().map(|v| v.span())),
-    ];
-    let generated_keys = [
-        ("site.seed", s.seed.as_ref().map(|v| v.span())),
-        ("site.grid", s.grid.as_ref().map(|v| v.span())),
-    ];
     let seed = s.seed.as_ref().map_or(seed, |v| *v.get_ref());
     match first {
         "synthetic" => {
-            only(&rendered_keys, "rendered sites")?;
+            refuse(cx, s, &["site_m", "image_px"], "rendered sites")?;
             Ok(SiteSource::Synthetic {
                 kind: kind(cx, s.synthetic.as_ref().expect("given"), "site.synthetic")?,
                 seed,
@@ -186,27 +163,61 @@ fn source(
             })
         }
         "rendered" => {
-            only(&synthetic_keys, "synthetic sites")?;
+            refuse(cx, s, &["dim", "patch_side"], "synthetic sites")?;
             rendered(cx, s, seed)
         }
-        _ => {
-            let [dim, patch_side] = synthetic_keys;
-            let [seed, grid] = generated_keys;
-            only(&[seed, dim, grid, patch_side], "synthetic sites")?;
-            only(&rendered_keys, "rendered sites")?;
-            let d = s.dir.as_ref().expect("given");
-            let dir = cx.base.join(d.get_ref());
-            let manifest = crate::site::manifest::SITE_TOML;
-            if !dir.join(manifest).is_file() {
-                return Err(cx.err(
-                    &d.span(),
-                    "site.dir",
-                    format!("{} is not a site directory (no {manifest})", dir.display()),
-                ));
-            }
-            Ok(SiteSource::Dir { dir })
-        }
+        _ => directory(cx, s),
     }
+}
+
+/// The span of a `[[site]]` key that selects or shapes a source, where it is given.
+fn key_span(s: &SiteToml, key: &str) -> Option<std::ops::Range<usize>> {
+    match key {
+        "synthetic" => s.synthetic.as_ref().map(|v| v.span()),
+        "rendered" => s.rendered.as_ref().map(|v| v.span()),
+        "dir" => s.dir.as_ref().map(|v| v.span()),
+        "seed" => s.seed.as_ref().map(|v| v.span()),
+        "dim" => s.dim.as_ref().map(|v| v.span()),
+        "grid" => s.grid.as_ref().map(|v| v.span()),
+        "patch_side" => s.patch_side.as_ref().map(|v| v.span()),
+        "site_m" => s.site_m.as_ref().map(|v| v.span()),
+        "image_px" => s.image_px.as_ref().map(|v| v.span()),
+        _ => None,
+    }
+}
+
+/// Refuses the first of `keys` that is given: it applies to `what` only.
+fn refuse(cx: &Ctx<'_>, s: &SiteToml, keys: &[&str], what: &str) -> Result<()> {
+    match keys.iter().find_map(|k| Some((k, key_span(s, k)?))) {
+        Some((key, sp)) => Err(cx.err(
+            &sp,
+            &format!("site.{key}"),
+            format!("applies to {what} only"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// A site directory: only `dir`, which must hold a `site.toml`.
+fn directory(cx: &Ctx<'_>, s: &SiteToml) -> Result<SiteSource> {
+    refuse(
+        cx,
+        s,
+        &["seed", "dim", "grid", "patch_side"],
+        "synthetic sites",
+    )?;
+    refuse(cx, s, &["site_m", "image_px"], "rendered sites")?;
+    let d = s.dir.as_ref().expect("given");
+    let dir = cx.base.join(d.get_ref());
+    let manifest = crate::site::manifest::SITE_TOML;
+    if !dir.join(manifest).is_file() {
+        return Err(cx.err(
+            &d.span(),
+            "site.dir",
+            format!("{} is not a site directory (no {manifest})", dir.display()),
+        ));
+    }
+    Ok(SiteSource::Dir { dir })
 }
 
 /// A rendered site's keys; its defaults are the demo's small imagery site.
