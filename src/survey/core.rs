@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::HashSet;
 
 /// The survey's settings beyond the policy. Defaults follow the paper.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SurveyParams {
     /// K, M and τ of the context buffer (25, 200, 5).
     pub context: ContextParams,
@@ -21,16 +21,6 @@ pub struct SurveyParams {
     pub weights: SignalWeights,
     /// What a planner boxed in by visited cells does (a random step).
     pub stuck: StuckRule,
-}
-
-impl Default for SurveyParams {
-    fn default() -> Self {
-        Self {
-            context: ContextParams::default(),
-            weights: SignalWeights::default(),
-            stuck: StuckRule::default(),
-        }
-    }
 }
 
 /// What one observation did.
