@@ -6,7 +6,6 @@
 use crate::common::{every_command, reefscout, shown_defaults};
 use reefscout::embed::EmbedConfig;
 use reefscout::experiment::demo::{preset, synthetic_defaults};
-use reefscout::label::LabelConfig;
 use reefscout::score::backend::BackendChoice;
 use reefscout::score::bench::{DEFAULT_BACKENDS, DEFAULT_REPS};
 use reefscout::score::interop::DEFAULT_CLASSES;
@@ -51,7 +50,6 @@ fn library_defaults() -> BTreeMap<(String, String), String> {
         ("--tau", context.tau().to_string()),
     ];
     let inference = Inference::default();
-    let label = LabelConfig::new("site");
     // The demo's flags default to its preset, `experiments/demo.toml`, whose synthetic
     // sites take the library's defaults.
     let demo = synthetic_defaults();
@@ -123,13 +121,20 @@ fn library_defaults() -> BTreeMap<(String, String), String> {
         ("score", "--backend", backend.clone()),
         ("bench", "--backends", list(DEFAULT_BACKENDS)),
         ("bench", "--reps", DEFAULT_REPS.to_string()),
-        ("label", "--port", LabelConfig::DEFAULT_PORT.to_string()),
-        ("label", "--host", LabelConfig::DEFAULT_HOST.to_string()),
-        ("label", "--sigma", list(label.sigma)),
-        ("label", "--backend", name(label.backend)),
-        ("label", "--seed", label.seed.to_string()),
-        ("label", "--k", label.k.to_string()),
     ];
+    #[cfg(feature = "label")]
+    {
+        use reefscout::label::LabelConfig;
+        let label = LabelConfig::new("site");
+        rows.extend([
+            ("label", "--port", LabelConfig::DEFAULT_PORT.to_string()),
+            ("label", "--host", LabelConfig::DEFAULT_HOST.to_string()),
+            ("label", "--sigma", list(label.sigma)),
+            ("label", "--backend", name(label.backend)),
+            ("label", "--seed", label.seed.to_string()),
+            ("label", "--k", label.k.to_string()),
+        ]);
+    }
     for cmd in ["demo", "simulate", "online"] {
         rows.extend(survey_flags.iter().map(|(f, v)| (cmd, *f, v.clone())));
     }
