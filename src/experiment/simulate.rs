@@ -9,7 +9,7 @@ use super::source::{load_site, LoadedSite, LoadedSource};
 use super::spec::{ExperimentSpec, PolicySet, SiteSource, SiteSpec, Sweep};
 use super::summary::Summary;
 use crate::report::record::Unit;
-use crate::score::{ScoreEngine, ScoreParams};
+use crate::score::ScoreEngine;
 use crate::sim::SimConfig;
 use crate::util::atomic::write_atomic;
 use crate::util::folder::StagedFolder;
@@ -30,7 +30,7 @@ pub struct SimulateConfig {
     pub trajectories: Option<PathBuf>,
 }
 
-/// A loaded site with its species index, clicks resolved and epsilon set for its store.
+/// A loaded site with its species index and the clicks file read.
 pub struct Prepared {
     pub loaded: LoadedSite,
     pub species: usize,
@@ -49,7 +49,6 @@ pub fn prepare(cfg: &SimulateConfig) -> Result<Prepared> {
         &sim.policies,
         sim.trials,
     )?;
-    sim.epsilon = ScoreParams::epsilon_for_dim(loaded.site.store.dim());
     if let Some(path) = &cfg.exemplars {
         let meta = store.meta();
         sim.given_clicks = Some(read_clicks(
@@ -182,7 +181,12 @@ pub fn run(
         k: spec.sweep.k[0],
         capacity: spec.sweep.capacity[0],
     };
-    let clicks = run_unit::unit_clicks(&spec, &src, site_spec, &unit)?;
+    // The clicks file was read when the run was prepared; without one, the unit's draw.
+    crate::sim::rewarded_area(&src.site, prepared.species)?;
+    let clicks = match prepared.sim.given_clicks {
+        Some(clicks) => clicks,
+        None => run_unit::initial_clicks(&spec, &src, site_spec, prepared.species, 0)?,
+    };
     let run = run_unit::run_unit(&spec, &src, &unit, clicks, engine, progress)?;
     let mut info = src.info;
     if let Some(map) = info.as_object_mut() {
