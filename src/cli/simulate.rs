@@ -2,12 +2,14 @@
 //! species. Parses the flags into a [`SimulateConfig`] and runs
 //! [`crate::experiment::simulate`].
 
+use super::args::choice;
 use super::args::{check_trials, BackendArgs, CacheArgs, SeedArgs, SigmaArgs, SurveyArgs};
 use crate::experiment::simulate::{self, SimulateConfig};
 use crate::report;
 use crate::score::backend::make_engine;
 use crate::sim::curves::TABLE_TIMES;
 use crate::sim::SimConfig;
+use crate::site::CandidateRule;
 use crate::survey::policy::parse_policies;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -50,6 +52,10 @@ pub struct SimulateArgs {
     /// Also write every trial's path as CSV (`policy,context,trial,step,row,col`).
     #[arg(long)]
     pub trajectories: Option<PathBuf>,
+    /// Which of a cell's covering images a visit observes: nearest (the image whose centre
+    /// is nearest the cell's) or random (drawn per trial and visit).
+    #[arg(long, value_parser = choice::<CandidateRule>(), default_value_t = CandidateRule::default())]
+    pub candidates: CandidateRule,
     #[command(flatten)]
     pub cache: CacheArgs,
 }
@@ -65,6 +71,7 @@ impl SimulateArgs {
         self.survey.apply(&mut sim)?;
         sim.policies = parse_policies(&self.policies)?;
         sim.thresholds = self.sigma.thresholds()?;
+        sim.candidates = self.candidates;
         sim.validate()?;
         Ok(SimulateConfig {
             site: self.site.clone(),

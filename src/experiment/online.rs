@@ -105,7 +105,15 @@ impl<'a> OnlineSession<'a> {
             cfg.thresholds,
             key,
             cfg.survey.context.k(),
-        )?;
+        )?
+        .with_headings(
+            &site
+                .dir
+                .images
+                .iter()
+                .map(|im| im.heading_deg)
+                .collect::<Vec<_>>(),
+        );
         let initial = initial_sample(&mut scorer, &clicks)?;
         let grid = site.dir.grid;
         let start = match (cfg.start, cfg.policy.planner.fixed_start(&grid)) {

@@ -152,6 +152,7 @@ pub fn spec(cfg: &SimulateConfig, prepared: &Prepared) -> ExperimentSpec {
             tau: vec![sim.survey.context.tau()],
             k: vec![sim.survey.context.k()],
             capacity: vec![sim.survey.context.capacity()],
+            candidates: vec![sim.candidates],
         },
         planners: Default::default(),
         path: cfg.site.join(crate::site::manifest::SITE_TOML),
@@ -180,6 +181,7 @@ pub fn run(
         tau: spec.sweep.tau[0],
         k: spec.sweep.k[0],
         capacity: spec.sweep.capacity[0],
+        candidates: spec.sweep.candidates[0],
     };
     // The clicks file was read when the run was prepared; without one, the unit's draw.
     crate::sim::rewarded_area(&src.site, prepared.species)?;

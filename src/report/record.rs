@@ -4,6 +4,8 @@
 
 use crate::sim::curves::RewardCurve;
 use crate::sim::SpeciesRun;
+use crate::site::CandidateRule;
+use crate::util::choice::Choice;
 use crate::Result;
 use serde::{Deserialize, Serialize};
 
@@ -19,14 +21,23 @@ pub struct Unit {
     pub tau: u32,
     pub k: usize,
     pub capacity: usize,
+    /// Which covering image a visit observes; records written before the rule existed
+    /// read as `nearest`.
+    #[serde(default)]
+    pub candidates: CandidateRule,
 }
 
 impl Unit {
     /// The unit's folder name: every field, readable, e.g.
-    /// `sparse-gorgonia-i0-st0.3-sc0.1-tau5-k25-m200`.
+    /// `sparse-gorgonia-i0-st0.3-sc0.1-tau5-k25-m200`, then `-c<rule>` where the candidate
+    /// rule is not the default `nearest` (so `-crandom`).
     pub fn id(&self) -> String {
+        let rule = match self.candidates {
+            CandidateRule::Nearest => String::new(),
+            other => format!("-c{}", other.choice_name()),
+        };
         format!(
-            "{}-{}-i{}-st{}-sc{}-tau{}-k{}-m{}",
+            "{}-{}-i{}-st{}-sc{}-tau{}-k{}-m{}{rule}",
             self.site,
             self.species,
             self.init,
@@ -45,6 +56,7 @@ impl Unit {
             .then(self.sigma_target.total_cmp(&other.sigma_target))
             .then(self.sigma_context.total_cmp(&other.sigma_context))
             .then((self.tau, self.k, self.capacity).cmp(&(other.tau, other.k, other.capacity)))
+            .then(self.candidates.cmp(&other.candidates))
     }
 }
 

@@ -12,7 +12,7 @@ pub mod pairs;
 pub mod substrate;
 
 use crate::score::ScoreParams;
-use crate::site::{Cell, Grid, Site};
+use crate::site::{CandidateRule, Cell, Grid, Site};
 use crate::survey::clicks::Clicks;
 use crate::survey::context::SampleId;
 use crate::survey::planner::CENTRE_BLOCK;
@@ -49,6 +49,8 @@ pub struct SimConfig {
     /// The operator's clicks for the species being run; `None` simulates them from ground
     /// truth (default).
     pub given_clicks: Option<Clicks>,
+    /// Which of a cell's covering images a visit observes (default `nearest`).
+    pub candidates: CandidateRule,
     /// Byte cap of the pair-score and observation caches (default [`budget::default_cache_mib`]
     /// MiB); past it entries are evicted and re-scored when needed, with the same results.
     pub cache_bytes: usize,
@@ -72,6 +74,7 @@ impl SimConfig {
             head: HeadParams::default(),
             policies: Policy::paper(),
             given_clicks: None,
+            candidates: CandidateRule::default(),
             cache_bytes: budget::default_cache_mib() << 20,
         }
     }
@@ -184,6 +187,8 @@ struct Trial {
     /// Cumulative reward after n visits, n = 0..=cells.
     cum: Vec<f64>,
     path: Vec<Cell>,
+    /// The trial's own stream for the `random` candidate rule.
+    candidates: rand_chacha::ChaCha8Rng,
 }
 
 impl Trial {
@@ -314,6 +319,7 @@ pub fn run_species_observed(
                 survey,
                 cum: vec![0.0],
                 path: Vec::with_capacity(cells),
+                candidates: key.rng(&format!("candidates/{name}"), k as u64),
             });
         }
     }
@@ -352,19 +358,25 @@ pub fn run_species_observed(
             observer.stepped(t, Trials(&trials));
             break;
         }
+        let observed: Vec<usize> = trials
+            .iter_mut()
+            .map(|trial| {
+                let cell = grid.index(trial.survey.position());
+                let nearest = site.candidate[cell];
+                site.covering
+                    .pick(cfg.candidates, cell, nearest, &mut trial.candidates)
+            })
+            .collect();
         let needs: Vec<(usize, Vec<SampleId>)> = trials
             .iter()
-            .filter(|trial| trial.survey.uses_classes())
-            .map(|trial| {
-                let image = site.candidate[grid.index(trial.survey.position())];
-                (image, trial.survey.live())
-            })
+            .zip(&observed)
+            .filter(|(trial, _)| trial.survey.uses_classes())
+            .map(|(trial, &image)| (image, trial.survey.live()))
             .collect();
         cache.prefetch(&needs)?;
         let mut seen = Vec::with_capacity(trials.len());
-        for (index, trial) in trials.iter_mut().enumerate() {
+        for ((index, trial), &image) in trials.iter_mut().enumerate().zip(&observed) {
             let here = trial.survey.position();
-            let image = site.candidate[grid.index(here)];
             let s = trial.survey.record(&mut cache, image)?;
             cache.stats.pushes += s.pushed as u64;
             let at = TrialStep {

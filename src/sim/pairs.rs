@@ -15,7 +15,8 @@ use super::RunStats;
 use crate::score::decide::{max_cosine_f64, sq_norm_f64};
 #[cfg(doc)]
 use crate::score::exact_class_scores;
-use crate::score::{block_of_patch, decide, decide_exact, ExemplarSet, Job, ScoreEngine};
+use crate::score::{decide, decide_exact, ExemplarSet, Job, ScoreEngine};
+use crate::site::blocks::SubBlocks;
 use crate::site::Site;
 use crate::survey::clicks::Clicks;
 use crate::survey::context::{SampleBank, SampleId};
@@ -57,7 +58,7 @@ pub struct PairCache<'a> {
     sample_sq: Vec<Vec<f64>>,
     /// Hard-substrate patches per sub-block, `[images, BLOCKS]`.
     hard: &'a [u32],
-    block_of: Vec<u32>,
+    blocks: SubBlocks,
     pub stats: RunStats,
 }
 
@@ -93,7 +94,7 @@ impl<'a> PairCache<'a> {
             })
             .collect();
         let target_scores = engine.class_maxima(store, &jobs)?.concat();
-        let side = crate::store::grid_side("site patches", store.patches())?;
+        let blocks = site.sub_blocks(SPLIT)?;
         let target_sq = target
             .raw()
             .chunks_exact(store.dim())
@@ -115,7 +116,7 @@ impl<'a> PairCache<'a> {
             target_sq,
             sample_sq: Vec::new(),
             hard,
-            block_of: block_of_patch(side, SPLIT),
+            blocks,
             stats: RunStats::default(),
         })
     }
@@ -319,7 +320,8 @@ impl<'a> PairCache<'a> {
         let sigma = self.thresholds;
         let kept = |v: f32, s: f32| if v >= s { v as f64 } else { 0.0 };
         let (mut t, mut c, mut n) = (0.0, 0.0, 0usize);
-        for q in (0..p).filter(|&q| self.block_of[q] as usize == CENTRE_BLOCK) {
+        let block_of = self.blocks.of(image);
+        for q in (0..p).filter(|&q| block_of[q] as usize == CENTRE_BLOCK) {
             t += kept(st[q], sigma.target());
             c += kept(sc[q], sigma.context());
             n += 1;
@@ -348,7 +350,7 @@ impl Scorer for PairCache<'_> {
             }
         }
         let class = self.classify(live, image)?;
-        let mut obs = count_blocks(&class, &self.block_of);
+        let mut obs = count_blocks(&class, self.blocks.of(image));
         self.stats.observations += 1;
         if sample_at.is_some_and(|tau| obs.target >= tau) {
             let store = &self.site.store;

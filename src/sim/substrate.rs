@@ -2,9 +2,8 @@
 //! embeddings and substrate labels (ridge regression on unit embeddings), whose hard-
 //! substrate counts per sub-block stand in for a manual definition of context.
 
-use crate::score::block_of_patch;
+use crate::site::blocks::NO_BLOCK;
 use crate::site::Site;
-use crate::store::grid_side;
 use crate::{Error, Result};
 use rand::Rng;
 use rayon::prelude::*;
@@ -114,14 +113,15 @@ impl SubstrateHead {
 
     /// Hard-substrate patches per sub-block of every image, `[images, split·split]`.
     pub fn block_counts(&self, site: &Site, split: usize) -> Result<Vec<u32>> {
-        let side = grid_side("site patches", site.store.patches())?;
-        let block_of = block_of_patch(side, split);
+        let blocks = site.sub_blocks(split)?;
         let per_image: Vec<Vec<u32>> = (0..site.store.images())
             .into_par_iter()
             .map(|img| {
                 let mut counts = vec![0u32; split * split];
-                for (hard, &b) in self.classify(site, img).into_iter().zip(&block_of) {
-                    counts[b as usize] += hard as u32;
+                for (hard, &b) in self.classify(site, img).into_iter().zip(blocks.of(img)) {
+                    if b != NO_BLOCK {
+                        counts[b as usize] += hard as u32;
+                    }
                 }
                 counts
             })

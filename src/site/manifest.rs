@@ -1,19 +1,24 @@
 //! A surveyed site on disk: `site.toml`, `cameras.csv` and a label raster, loaded and
-//! validated into the grid, the cameras, each cell's candidate image and the ground truth.
+//! validated into the grid, the cameras, each cell's candidate images and the ground truth.
 //!
-//! The directory format (issue 5):
+//! The directory format:
 //! - `site.toml`: `name`; `[grid] origin = [x, y], cell_size, cols, rows` (site frame: x
 //!   east, y north, `origin` the grid's south-west corner, metres); `[images] cameras, dir`;
 //!   `[ground_truth] labels` and `[ground_truth.species] name = label value`; optional
 //!   `[ground_truth.substrate] hard = [label values]` (the labels that count as hard
 //!   substrate for the Segmentation baseline; without it no patch is hard), optional
 //!   `[ground_truth.habitats] name = label value` (names of the other labels, for reports),
-//!   and optional `[embeddings] store` (default `embeddings.safetensors`). Paths are relative
-//!   to the site directory. Species are ordered by label value.
-//! - `cameras.csv`: header `image,x,y,footprint_m`; one north-up image per row, its centre in
-//!   site metres and the ground side of its square footprint. For images that are not
-//!   square, `footprint_m` is the ground side of the centre-cropped square the model sees.
-//!   Fields are plain (no quotes); an image name cannot hold a comma.
+//!   optional `[ground_truth.display] name = "Display Name"` (how reports name a species or
+//!   habitat whose name is a slug), optional `[georef] crs = "EPSG:<code>" or WKT, offset =
+//!   [E, N]` (site metres plus the offset are the CRS's coordinates), and optional
+//!   `[embeddings] store` (default `embeddings.safetensors`). Paths are relative to the site
+//!   directory. Species are ordered by label value.
+//! - `cameras.csv`: header `image,x,y,footprint_m`, or `image,x,y,footprint_m,heading_deg`;
+//!   one image per row, its centre in site metres, the ground side of its square footprint
+//!   and the bearing of its top edge, degrees clockwise from the site's +y (0, north-up,
+//!   without the column). For images that are not square, `footprint_m` is the ground side
+//!   of the centre-cropped square the model sees. Fields are plain (no quotes); an image
+//!   name cannot hold a comma.
 //! - the label raster: 8-bit greyscale covering exactly the grid extent, north-up. Pixel
 //!   (px, py) of a W×H raster belongs to cell (⌊py·rows/H⌋, ⌊px·cols/W⌋).
 //!
@@ -21,7 +26,8 @@
 //! corner), as [`Grid::centre`] does. A cell is a coverage hole when the Euclidean distance
 //! from its centre to its candidate image's centre exceeds half that image's footprint.
 
-use super::{candidate_images, Grid, ImageMeta, Site};
+use super::blocks::{image_to_site, normalise_heading, site_to_image};
+use super::{candidate_images, Covering, Grid, ImageMeta, Site};
 use crate::store::PatchStore;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -33,8 +39,10 @@ use std::path::{Path, PathBuf};
 pub const SITE_TOML: &str = "site.toml";
 /// Where the embedding store lives when `[embeddings] store` is not given.
 pub const DEFAULT_STORE: &str = "embeddings.safetensors";
-/// The exact header `cameras.csv` must start with.
+/// The exact header `cameras.csv` must start with, for north-up images.
 pub const CAMERAS_HEADER: &str = "image,x,y,footprint_m";
+/// The header of a `cameras.csv` that gives each image's heading.
+pub const CAMERAS_HEADER_HEADING: &str = "image,x,y,footprint_m,heading_deg";
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -46,6 +54,23 @@ struct SiteToml {
     ground_truth: Option<GroundTruthToml>,
     #[serde(default)]
     embeddings: EmbeddingsToml,
+    georef: Option<GeorefToml>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GeorefToml {
+    crs: String,
+    offset: [f64; 2],
+}
+
+/// Where the site frame lies on the Earth: site metres (x, y) plus `offset` are
+/// coordinates of `crs`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Georef {
+    /// `EPSG:<code>` or a WKT string.
+    pub crs: String,
+    pub offset: (f64, f64),
 }
 
 #[derive(Debug, Deserialize)]
@@ -86,6 +111,9 @@ struct GroundTruthToml {
     substrate: Option<SubstrateToml>,
     #[serde(default)]
     habitats: BTreeMap<String, i64>,
+    /// Display names of species and habitats, where they differ from the slug.
+    #[serde(default)]
+    display: BTreeMap<String, String>,
 }
 
 impl GroundTruthToml {
@@ -96,6 +124,7 @@ impl GroundTruthToml {
             species: BTreeMap::new(),
             substrate: None,
             habitats: BTreeMap::new(),
+            display: BTreeMap::new(),
         }
     }
 }
@@ -131,6 +160,9 @@ pub struct Camera {
     pub x: f64,
     pub y: f64,
     pub footprint_m: f64,
+    /// Bearing of the image's top edge, degrees clockwise from the site's +y, in [0, 360);
+    /// 0 where `cameras.csv` has no `heading_deg` column.
+    pub heading_deg: f64,
     /// Line of `cameras.csv` it came from (the header is line 1).
     pub line: usize,
 }
@@ -186,6 +218,10 @@ pub struct SiteDir {
     pub thumbnail: Option<PathBuf>,
     /// The embedding store's path (it need not exist yet).
     pub store_path: PathBuf,
+    /// `[georef]`, where the site has one.
+    pub georef: Option<Georef>,
+    /// `[ground_truth.display]`: display names by species or habitat name.
+    pub display: BTreeMap<String, String>,
 }
 
 /// A toml deserialisation error as one line naming the file and the line.
@@ -217,6 +253,7 @@ pub struct Manifest {
     pub species: Vec<(u8, String)>,
     pub habitat_labels: Vec<(String, u8)>,
     pub hard_labels: Option<Vec<u8>>,
+    pub georef: Option<Georef>,
 }
 
 /// Reads and checks `dir/site.toml` alone, no other file of the site: what a run needs to
@@ -350,6 +387,46 @@ pub fn parse_manifest_with(mp: &Path, text: &str, need_ground_truth: bool) -> Re
         habitat_labels.push((name.clone(), value));
     }
     habitat_labels.sort_by_key(|&(_, v)| v);
+    for (name, display) in &gt.display {
+        if !gt.species.contains_key(name) && !gt.habitats.contains_key(name) {
+            return Err(Error::format(
+                mp,
+                format!("field ground_truth.display.{name}: names no species or habitat of [ground_truth]"),
+            ));
+        }
+        if display.trim().is_empty() || display.chars().any(char::is_control) {
+            return Err(bad(
+                &format!("ground_truth.display.{name}"),
+                &format!("{display:?}"),
+                "must be a non-empty name on one line",
+            ));
+        }
+    }
+    let georef = match &toml.georef {
+        None => None,
+        Some(g) => {
+            if g.crs.trim().is_empty() {
+                return Err(bad(
+                    "georef.crs",
+                    &"\"\"",
+                    "names no CRS (EPSG:<code> or WKT)",
+                ));
+            }
+            for (i, v) in g.offset.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(bad(
+                        &format!("georef.offset[{i}]"),
+                        v,
+                        "must be a finite number",
+                    ));
+                }
+            }
+            Some(Georef {
+                crs: g.crs.trim().to_string(),
+                offset: (g.offset[0], g.offset[1]),
+            })
+        }
+    };
     let hard_labels = match &gt.substrate {
         None => None,
         Some(s) => Some(
@@ -369,6 +446,7 @@ pub fn parse_manifest_with(mp: &Path, text: &str, need_ground_truth: bool) -> Re
         species,
         habitat_labels,
         hard_labels,
+        georef,
     })
 }
 
@@ -436,6 +514,7 @@ impl SiteDir {
             species,
             habitat_labels,
             hard_labels,
+            georef,
         } = manifest;
         let gt = &ground_truth;
         let cameras_path = dir.join(&toml.images.cameras);
@@ -457,6 +536,7 @@ impl SiteDir {
             .map(|c| ImageMeta {
                 centre: (c.x - origin.0, extent_y - c.y),
                 footprint: (c.footprint_m, c.footprint_m),
+                heading_deg: c.heading_deg,
             })
             .collect();
         let name = match &toml.name {
@@ -499,7 +579,14 @@ impl SiteDir {
             thumbnail: toml.images.thumbnail.as_ref().map(|t| dir.join(t)),
             store_path,
             manifest_path,
+            georef,
+            display: ground_truth.display.clone(),
         })
+    }
+
+    /// The name to show for a species or habitat: its display name, else itself.
+    pub fn display_name<'n>(&'n self, name: &'n str) -> &'n str {
+        self.display.get(name).map_or(name, String::as_str)
     }
 
     /// Index of a species by name, or an error naming the manifest and the known species.
@@ -758,35 +845,51 @@ impl SiteDir {
             .for_each(|((cover, hard), im)| {
                 let f = im.footprint.0;
                 let patch_m = f / side as f64;
-                let (x0, y0) = (im.centre.0 - f / 2.0, im.centre.1 - f / 2.0);
                 let mut counts = vec![0u64; s];
                 for patch in 0..p {
                     let (pr, pc) = (patch / side, patch % side);
-                    let xs = span(
-                        x0 + pc as f64 * patch_m,
-                        x0 + (pc + 1) as f64 * patch_m,
-                        px_m.0,
-                    );
-                    let ys = span(
-                        y0 + pr as f64 * patch_m,
-                        y0 + (pr + 1) as f64 * patch_m,
-                        px_m.1,
-                    );
-                    let total = ((xs.1 - xs.0) * (ys.1 - ys.0)) as u64;
                     counts.iter_mut().for_each(|c| *c = 0);
                     let mut hard_n = 0u64;
-                    // The part of the square inside the raster (possibly empty).
-                    let x_lo = xs.0.clamp(0, w as i64) as usize;
-                    let x_hi = (xs.1.clamp(0, w as i64) as usize).max(x_lo);
-                    for py in ys.0.max(0)..ys.1.min(h as i64) {
-                        let line = &self.labels.pixels[py as usize * w..(py as usize + 1) * w];
-                        for &v in &line[x_lo..x_hi] {
-                            if let Some(sp) = lut[v as usize] {
-                                counts[sp] += 1;
-                            }
-                            hard_n += hard_lut[v as usize] as u64;
+                    let mut tally = |v: u8| {
+                        if let Some(sp) = lut[v as usize] {
+                            counts[sp] += 1;
                         }
-                    }
+                        hard_n += hard_lut[v as usize] as u64;
+                    };
+                    let total = if im.heading_deg == 0.0 {
+                        let (x0, y0) = (im.centre.0 - f / 2.0, im.centre.1 - f / 2.0);
+                        let xs = span(
+                            x0 + pc as f64 * patch_m,
+                            x0 + (pc + 1) as f64 * patch_m,
+                            px_m.0,
+                        );
+                        let ys = span(
+                            y0 + pr as f64 * patch_m,
+                            y0 + (pr + 1) as f64 * patch_m,
+                            px_m.1,
+                        );
+                        // The part of the square inside the raster (possibly empty).
+                        let x_lo = xs.0.clamp(0, w as i64) as usize;
+                        let x_hi = (xs.1.clamp(0, w as i64) as usize).max(x_lo);
+                        for py in ys.0.max(0)..ys.1.min(h as i64) {
+                            let line = &self.labels.pixels[py as usize * w..(py as usize + 1) * w];
+                            line[x_lo..x_hi].iter().for_each(|&v| tally(v));
+                        }
+                        ((xs.1 - xs.0) * (ys.1 - ys.0)) as u64
+                    } else {
+                        let square = PatchSquare {
+                            heading_deg: im.heading_deg,
+                            centre: im.centre,
+                            u0: -f / 2.0 + pc as f64 * patch_m,
+                            v0: -f / 2.0 + pr as f64 * patch_m,
+                            side_m: patch_m,
+                        };
+                        square.pixels(px_m, |px, py| {
+                            if (0..w as i64).contains(&px) && (0..h as i64).contains(&py) {
+                                tally(self.labels.pixels[py as usize * w + px as usize]);
+                            }
+                        })
+                    };
                     for (sp, &c) in counts.iter().enumerate() {
                         cover[patch * s + sp] = (c as f64 / total as f64 * 255.0).round() as u8;
                     }
@@ -818,6 +921,7 @@ impl SiteDir {
             grid: self.grid,
             images: self.images.clone(),
             candidate: self.candidate.clone(),
+            covering: Covering::new(&self.grid, &self.images),
             store,
             species: self.species.clone(),
             gt_area: self.gt_area(),
@@ -826,6 +930,47 @@ impl SiteDir {
         };
         site.validate()?;
         Ok(site)
+    }
+}
+
+/// A patch of a turned image: the square `[u0, u0 + side_m) × [v0, v0 + side_m)` in the
+/// image's axes (u right, v down, metres from its centre).
+struct PatchSquare {
+    heading_deg: f64,
+    centre: (f64, f64),
+    u0: f64,
+    v0: f64,
+    side_m: f64,
+}
+
+impl PatchSquare {
+    /// Visits every raster pixel (unclamped indices) whose centre falls in the square, or
+    /// the pixel under its centre where none does; returns how many it visited.
+    fn pixels(&self, px_m: (f64, f64), mut visit: impl FnMut(i64, i64)) -> u64 {
+        let half = self.side_m / 2.0;
+        let (du, dv) = image_to_site(self.heading_deg, self.u0 + half, self.v0 + half);
+        let (cx, cy) = (self.centre.0 + du, self.centre.1 + dv);
+        let r = half * std::f64::consts::SQRT_2;
+        let lo = |c: f64, size: f64| ((c - r) / size - 0.5).floor() as i64;
+        let hi = |c: f64, size: f64| ((c + r) / size - 0.5).ceil() as i64;
+        let mut n = 0u64;
+        for py in lo(cy, px_m.1)..=hi(cy, px_m.1) {
+            for px in lo(cx, px_m.0)..=hi(cx, px_m.0) {
+                let (x, y) = ((px as f64 + 0.5) * px_m.0, (py as f64 + 0.5) * px_m.1);
+                let (u, v) = site_to_image(self.heading_deg, x - self.centre.0, y - self.centre.1);
+                let inside = (self.u0..self.u0 + self.side_m).contains(&u)
+                    && (self.v0..self.v0 + self.side_m).contains(&v);
+                if inside {
+                    visit(px, py);
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 {
+            visit((cx / px_m.0).floor() as i64, (cy / px_m.1).floor() as i64);
+            n = 1;
+        }
+        n
     }
 }
 
@@ -856,24 +1001,25 @@ pub fn parse_cameras(
         )
     })?;
     let columns: Vec<&str> = header.1.split(',').map(str::trim).collect();
-    if columns.contains(&"heading_deg") {
+    let joined = columns.join(",");
+    let n_fields = if joined == CAMERAS_HEADER {
+        4
+    } else if joined == CAMERAS_HEADER_HEADING {
+        5
+    } else {
         return Err(Error::format(
             path,
             format!(
-                "line {}: column heading_deg: image rotation is not supported yet; give north-up images with the header {CAMERAS_HEADER}",
-                header.0
-            ),
-        ));
-    }
-    if columns.join(",") != CAMERAS_HEADER {
-        return Err(Error::format(
-            path,
-            format!(
-                "line {}: header is {:?}, expected {CAMERAS_HEADER}",
+                "line {}: header is {:?}, expected {CAMERAS_HEADER} or {CAMERAS_HEADER_HEADING}",
                 header.0, header.1
             ),
         ));
-    }
+    };
+    let header_text = if n_fields == 4 {
+        CAMERAS_HEADER
+    } else {
+        CAMERAS_HEADER_HEADING
+    };
     let (x_max, y_max) = (
         origin.0 + grid.cols as f64 * grid.cell_m,
         origin.1 + grid.rows as f64 * grid.cell_m,
@@ -883,9 +1029,9 @@ pub fn parse_cameras(
     for (line, l) in lines.filter(|(_, l)| !l.is_empty()) {
         let at = |why: String| Error::format(path, format!("line {line}: {why}"));
         let fields: Vec<&str> = l.split(',').map(str::trim).collect();
-        if fields.len() != 4 {
+        if fields.len() != n_fields {
             return Err(at(format!(
-                "has {} fields, expected 4 ({CAMERAS_HEADER})",
+                "has {} fields, expected {n_fields} ({header_text})",
                 fields.len()
             )));
         }
@@ -909,6 +1055,11 @@ pub fn parse_cameras(
         if footprint_m <= 0.0 {
             return Err(at(format!("field footprint_m = {footprint_m} must be > 0")));
         }
+        let heading_deg = if n_fields == 5 {
+            normalise_heading(number(4, "heading_deg")?)
+        } else {
+            0.0
+        };
         if let Some(first) = seen.insert(image.to_string(), line) {
             return Err(at(format!(
                 "image {image} is listed again (first on line {first})"
@@ -925,6 +1076,7 @@ pub fn parse_cameras(
             x,
             y,
             footprint_m,
+            heading_deg,
             line,
         });
     }

@@ -5,21 +5,38 @@
 //! the synthetic reef ([`synthetic`]) or from a site directory of imagery ([`manifest`]);
 //! [`render`] draws the synthetic reef as such a directory.
 
+pub mod blocks;
+pub mod candidates;
 pub mod grid;
 pub mod manifest;
 pub mod render;
 pub mod synthetic;
 
+pub use candidates::{CandidateRule, Covering};
 pub use grid::{Cell, Grid};
 
 use crate::store::PatchStore;
 use crate::{Error, Result};
 
-/// Where an image sits in the site frame (metres, x east, y south; north-up images).
+/// Where an image sits in the site frame (metres, x east, y south).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImageMeta {
     pub centre: (f64, f64),
     pub footprint: (f64, f64),
+    /// Bearing of the image's top edge, degrees clockwise from the site's north; 0 is
+    /// north-up.
+    pub heading_deg: f64,
+}
+
+impl ImageMeta {
+    /// A north-up image.
+    pub fn north_up(centre: (f64, f64), footprint: f64) -> Self {
+        Self {
+            centre,
+            footprint: (footprint, footprint),
+            heading_deg: 0.0,
+        }
+    }
 }
 
 /// A surveyed site with its ground truth.
@@ -28,8 +45,10 @@ pub struct Site {
     pub name: String,
     pub grid: Grid,
     pub images: Vec<ImageMeta>,
-    /// Per cell, the index of its candidate image (nearest centre, ties to the lowest index).
+    /// Per cell, the index of its nearest image (nearest centre, ties to the lowest index).
     pub candidate: Vec<usize>,
+    /// Per cell, every image whose footprint covers its centre.
+    pub covering: Covering,
     /// Patch embeddings `[images, patches, dim]`.
     pub store: PatchStore,
     /// Species names, in the order of the per-species arrays below.
@@ -98,6 +117,16 @@ impl Site {
     /// Total ground-truth area of one species over the site.
     pub fn gt_total(&self, species: usize) -> f64 {
         (0..self.grid.cells()).map(|c| self.gt(c, species)).sum()
+    }
+
+    /// The sub-block of each patch of each image, by the images' headings.
+    pub fn sub_blocks(&self, split: usize) -> Result<blocks::SubBlocks> {
+        let side = crate::store::grid_side(
+            &format!("store of site {}", self.name),
+            self.store.patches(),
+        )?;
+        let headings: Vec<f64> = self.images.iter().map(|im| im.heading_deg).collect();
+        Ok(blocks::SubBlocks::for_headings(side, split, &headings))
     }
 
     /// Ground-truth coverage (0..=1) of a patch by a species.

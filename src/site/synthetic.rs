@@ -27,7 +27,7 @@
 //! in DINOv2-like ranges: near 0 for unrelated patches, 0.2–0.6 within a habitat or a
 //! neighbourhood, and 0.4–0.7 between colonies of one species.
 
-use super::{candidate_images, Grid, ImageMeta, Site};
+use super::{candidate_images, Covering, Grid, ImageMeta, Site};
 use crate::store::PatchStore;
 use crate::util::seeds::stream;
 use crate::{Error, Result};
@@ -818,10 +818,7 @@ pub fn generate(spec: &SyntheticSpec) -> Result<Site> {
     };
     let footprint = grid.cell_m * spec.footprint_cells as f64;
     let images: Vec<ImageMeta> = (0..grid.cells())
-        .map(|i| ImageMeta {
-            centre: grid.centre(grid.cell(i)),
-            footprint: (footprint, footprint),
-        })
+        .map(|i| ImageMeta::north_up(grid.centre(grid.cell(i)), footprint))
         .collect();
     let ps = spec.patch_side;
     let p = ps * ps;
@@ -874,6 +871,7 @@ pub fn generate(spec: &SyntheticSpec) -> Result<Site> {
     let store = PatchStore::new(&format!("site {name}"), data, images.len(), p, dim)?;
     let site = Site {
         candidate: candidate_images(&grid, &images),
+        covering: Covering::new(&grid, &images),
         name,
         grid,
         images,

@@ -6,7 +6,8 @@
 
 use super::context::{SampleBank, SampleId, TARGET_CLASS};
 use super::planner::{BlockCounts, BLOCKS, SPLIT};
-use crate::score::{block_of_patch, ExemplarSet, Job, ScoreEngine, ScoreParams};
+use crate::score::{ExemplarSet, Job, ScoreEngine, ScoreParams};
+use crate::site::blocks::{SubBlocks, NO_BLOCK};
 use crate::store::{grid_side, PatchStore};
 use crate::util::seeds::Key;
 use crate::{Error, Result};
@@ -119,7 +120,8 @@ pub struct Observation {
     pub sample: Option<SampleId>,
 }
 
-/// Folds per-patch classes into an [`Observation`] (no sample).
+/// Folds per-patch classes into an [`Observation`] (no sample); a patch in no sub-block
+/// ([`NO_BLOCK`]) counts in the image's totals only.
 pub fn count_blocks(class: &[u8], block_of: &[u32]) -> Observation {
     let mut obs = Observation {
         blocks: [[0; 2]; BLOCKS],
@@ -133,7 +135,7 @@ pub fn count_blocks(class: &[u8], block_of: &[u32]) -> Observation {
         } else if c != 0 {
             obs.context += 1;
         }
-        if c != 0 {
+        if c != 0 && b != NO_BLOCK {
             obs.blocks[b as usize][c as usize - 1] += 1;
         }
     }
@@ -185,7 +187,8 @@ pub struct DirectScorer<'a> {
     target: ExemplarSet,
     bank: SampleBank,
     params: ScoreParams,
-    block_of: Vec<u32>,
+    side: usize,
+    blocks: SubBlocks,
     buffers: HashMap<Vec<SampleId>, ExemplarSet>,
     hard: Option<Vec<u32>>,
 }
@@ -210,10 +213,18 @@ impl<'a> DirectScorer<'a> {
             target,
             bank: SampleBank::new(key, k, store.dim()),
             params,
-            block_of: block_of_patch(side, SPLIT),
+            side,
+            blocks: SubBlocks::north_up(side, SPLIT),
             buffers: HashMap::new(),
             hard: None,
         })
+    }
+
+    /// Bins the store's images by their headings (degrees clockwise from the site's north,
+    /// one per store image); images added later are north-up.
+    pub fn with_headings(mut self, headings: &[f64]) -> Self {
+        self.blocks = SubBlocks::for_headings(self.side, SPLIT, headings);
+        self
     }
 
     /// Gives the Segmentation signals their hard-substrate counts, `[images, BLOCKS]` for
@@ -273,7 +284,7 @@ impl Scorer for DirectScorer<'_> {
         };
         let scored = self.engine.score(store, &[job], &self.params)?;
         let class = &scored[0].class;
-        let mut obs = count_blocks(class, &self.block_of);
+        let mut obs = count_blocks(class, self.blocks.of(image));
         if sample_at.is_some_and(|tau| obs.target >= tau) {
             obs.sample = Some(self.bank.draw(image, class, |q| store.patch(row, q))?);
         }

@@ -10,7 +10,7 @@ mod slurm;
 use crate::common::{reefscout, tempdir};
 use std::path::{Path, PathBuf};
 
-const HEADER: &str = "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials,lookahead_horizon,lookahead_flat,lookahead_length_scale,gp_ucb_length_scale,gp_ucb_noise,gp_ucb_beta";
+const HEADER: &str = "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials,lookahead_horizon,lookahead_flat,lookahead_length_scale,gp_ucb_length_scale,gp_ucb_noise,gp_ucb_beta,candidates";
 
 /// A small experiment: one sparse site, 3 species, 2 initial images, τ ∈ {5, 25}: 12 units.
 pub(crate) const TINY: &str = r#"name = "tiny"
@@ -613,4 +613,62 @@ fn planner_parameters_are_set_in_the_file_and_land_in_results_columns() {
     }
     let err = refused(&format!("{base}\n[planners.gp-ucb]\nkappa = 1\n"), None);
     assert!(err.contains("kappa"), "{err:?}");
+}
+
+#[test]
+fn the_candidate_rule_is_a_sweep_key_with_its_own_units_curves_and_column() {
+    let base = "name = \"rules\"\ntrials = 3\nbackend = \"cpu\"\npolicies = [\"target:fixed\", \"target+ec:running\"]\n\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
+    let dir = tempdir();
+    let exp = write_exp(
+        dir.path(),
+        &format!("{base}\n[sweep]\ncandidates = [\"nearest\", \"random\"]\n"),
+    );
+    let out = dir.path().join("out");
+    evaluate_ok(&exp, &out, &[]);
+    let units = units_in(&out);
+    assert_eq!(units.len(), 2, "{units:?}");
+    assert!(units.iter().any(|u| u.ends_with("-crandom")), "{units:?}");
+    assert!(units.iter().any(|u| !u.contains("-c")), "{units:?}");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some(HEADER));
+    let curve = |rule: &str, policy: &str| -> Vec<String> {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[f.len() - 1] == rule && f[8] == policy)
+            .map(|f| f[11].to_string())
+            .collect()
+    };
+    for policy in ["target", "target+ec"] {
+        let (near, random) = (curve("nearest", policy), curve("random", policy));
+        assert_eq!((near.len(), random.len()), (101, 101), "{policy}");
+        // Each cell is covered by up to nine images, so another image is usually seen.
+        assert_ne!(near, random, "{policy}");
+    }
+    // The nearest unit is the one an experiment without the key runs, byte for byte.
+    let plain_dir = tempdir();
+    let plain = write_exp(plain_dir.path(), base);
+    let plain_out = plain_dir.path().join("out");
+    evaluate_ok(&plain, &plain_out, &[]);
+    let plain_csv = std::fs::read_to_string(plain_out.join("results.csv")).unwrap();
+    let nearest_rows: Vec<&str> = csv.lines().filter(|l| l.ends_with(",nearest")).collect();
+    assert_eq!(nearest_rows, plain_csv.lines().skip(1).collect::<Vec<_>>());
+    // The random draw is seeded: a second run, sharded, gives the same bytes.
+    let again = dir.path().join("again");
+    for shard in ["0/2", "1/2"] {
+        evaluate_ok(&exp, &again, &["--shard", shard]);
+    }
+    ok(&["evaluate", "report", again.to_str().unwrap()]);
+    assert_eq!(
+        std::fs::read_to_string(again.join("results.csv")).unwrap(),
+        csv
+    );
+
+    let err = refused(
+        &format!("{base}\n[sweep]\ncandidates = [\"closest\"]\n"),
+        None,
+    );
+    for n in ["sweep.candidates", "closest", "nearest or random", "line"] {
+        assert!(err.contains(n), "{err:?} lacks {n:?}");
+    }
 }

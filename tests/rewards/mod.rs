@@ -9,7 +9,7 @@ use crate::common::{rng, CONFIGS};
 use rand::Rng;
 use reefscout::score::cpu::CpuEngine;
 use reefscout::sim::{run_species, summarise, SimConfig};
-use reefscout::site::{candidate_images, Cell, Grid, ImageMeta, Site};
+use reefscout::site::{candidate_images, Cell, Covering, Grid, ImageMeta, Site};
 use reefscout::store::PatchStore;
 use reefscout::survey::planner::greedy::greedy_step;
 use reefscout::survey::planner::lawnmower::lawnmower;
@@ -361,10 +361,7 @@ fn hand_site(
 ) -> Site {
     let g = grid(rows, cols);
     let images: Vec<ImageMeta> = (0..g.cells())
-        .map(|i| ImageMeta {
-            centre: g.centre(g.cell(i)),
-            footprint: (3.0, 3.0),
-        })
+        .map(|i| ImageMeta::north_up(g.centre(g.cell(i)), 3.0))
         .collect();
     let (mut data, mut cover, mut hard) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..g.cells() {
@@ -378,6 +375,7 @@ fn hand_site(
     let site = Site {
         name: "tiny".into(),
         candidate: candidate_images(&g, &images),
+        covering: Covering::new(&g, &images),
         grid: g,
         images,
         store: PatchStore::new("tiny patches", data, g.cells(), 9, 4).unwrap(),

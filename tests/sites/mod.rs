@@ -374,12 +374,12 @@ fn camera_errors_name_the_line_and_field() {
             &["cameras.csv", "line 2", "outside the grid"],
         ),
         (
-            "image,x,y,footprint_m,heading_deg\na.jpg,101,205,3,90\n",
+            "image,x,y,footprint_m,heading_deg\na.jpg,101,205,3,north\n",
             &[
                 "cameras.csv",
-                "line 1",
-                "heading_deg",
-                "rotation is not supported",
+                "line 2",
+                "field heading_deg",
+                "not a finite number",
             ],
         ),
         (
@@ -409,11 +409,52 @@ fn camera_errors_name_the_line_and_field() {
         "image,x,y,footprint_m\na.jpg,101,205,3\nb.jpg,104,204,3\na.jpg,102,203,3\n",
     );
     check_fails(&dir, &["cameras.csv", "line 4", "line 2"]);
+    write(&csv, "image,x,y,footprint_m,heading_deg\na.jpg,101,205,3\n");
+    check_fails(&dir, &["cameras.csv", "line 2", "4 fields", "heading_deg"]);
+}
+
+/// A turned image sees what a north-up image sees in the world turned the other way: the
+/// tiny site's labels turned 90° counter-clockwise (R[r][c] = L[c][11 − r]) under a
+/// north-up camera give the same patch truth as the original labels under the camera at
+/// the matching place with heading 90°. Two code paths (the axis-aligned spans and the
+/// turned squares) must agree pixel for pixel; the camera sits so that no patch edge passes
+/// through a pixel centre.
+#[test]
+fn a_turned_image_sees_the_turned_world() {
+    let (turned, upright) = (tempdir(), tempdir());
+    let labels = tiny_labels();
+    let toml = TINY_TOML.replace("origin = [100.0, 200.0]", "origin = [0.0, 0.0]");
+    for dir in [turned.path(), upright.path()] {
+        tiny_site(dir);
+        write(&dir.join("site.toml"), &toml);
+    }
+    // Crate frame (2.6, 3.1) is site (2.6, 2.9); turned counter-clockwise it is crate
+    // (3.1, 6 − 2.6) = site (3.1, 2.6).
     write(
-        &csv,
-        "image,x,y,footprint_m,heading_deg\na.jpg,101,205,3,90\n",
+        &turned.path().join("cameras.csv"),
+        "image,x,y,footprint_m,heading_deg\na.jpg,2.6,2.9,3.0,90\n",
     );
-    check_fails(&dir, &["heading_deg"]);
+    write(
+        &upright.path().join("cameras.csv"),
+        "image,x,y,footprint_m\na.jpg,3.1,2.6,3.0\n",
+    );
+    let rotated: Vec<u8> = (0..144)
+        .map(|i| labels[(i % 12) * 12 + 11 - i / 12])
+        .collect();
+    write_png(&upright.path().join("labels.png"), 12, 12, rotated);
+    let a = load(turned.path());
+    let b = load(upright.path());
+    assert_eq!(a.cameras[0].heading_deg, 90.0);
+    for side in [3, 6, 7] {
+        let (ta, tb) = (a.patch_truth(side), b.patch_truth(side));
+        assert_eq!(ta, tb, "{side}×{side} patches");
+    }
+    // Not trivially equal: the same camera north-up on the original labels sees otherwise.
+    write(
+        &turned.path().join("cameras.csv"),
+        "image,x,y,footprint_m,heading_deg\na.jpg,2.6,2.9,3.0,0\n",
+    );
+    assert_ne!(load(turned.path()).patch_truth(3), b.patch_truth(3));
 }
 
 #[test]

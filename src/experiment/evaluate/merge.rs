@@ -9,6 +9,7 @@ use crate::experiment::spec::Planners;
 use crate::report::record::{Unit, UnitRecord};
 use crate::sim::curves::TIME_POINTS;
 use crate::util::atomic::write_atomic;
+use crate::util::choice::Choice;
 use crate::{Error, Result};
 use std::path::Path;
 
@@ -17,10 +18,12 @@ use std::path::Path;
 pub const HEADER: &str =
     "site,species,init,sigma_target,sigma_context,tau,k,capacity,policy,context,time_pct,mean_pct,std_pct,trials";
 
-/// Every column of `results.csv`, in order: [`HEADER`], then the planners' parameters.
+/// Every column of `results.csv`, in order: [`HEADER`], the planners' parameters, then the
+/// unit's candidate rule.
 pub fn columns() -> Vec<&'static str> {
     let mut all: Vec<&str> = HEADER.split(',').collect();
     all.extend(Planners::COLUMNS);
+    all.push("candidates");
     all
 }
 
@@ -44,7 +47,8 @@ pub fn results_csv(records: &[UnitRecord], planners: &Planners) -> String {
         for c in &curves {
             let planner = crate::survey::policy::PolicyId::from_columns(&c.policy, &c.context)
                 .map_or("", |id| id.planner);
-            let params = planners.row(planner);
+            let mut params = planners.row(planner).to_vec();
+            params.push(u.candidates.choice_name().to_string());
             for t in 0..TIME_POINTS.min(c.mean_pct.len()) {
                 let fields = [
                     u.site.clone(),

@@ -142,6 +142,7 @@ pub fn run_unit(
     cfg.epsilon = ScoreParams::epsilon_for_dim(site.store.dim());
     cfg.survey.context = ContextParams::new(unit.k, unit.capacity, unit.tau)?;
     cfg.survey.stuck = spec.stuck;
+    cfg.candidates = unit.candidates;
     cfg.given_clicks = Some(clicks);
     let mut run = run_species(site, species, &src.hard, engine, &cfg, progress)?;
     run.site = unit.site.clone();

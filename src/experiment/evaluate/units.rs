@@ -53,16 +53,19 @@ pub fn enumerate(spec: &ExperimentSpec) -> Result<Vec<Unit>> {
                         for &tau in &spec.sweep.tau {
                             for &k in &spec.sweep.k {
                                 for &capacity in &spec.sweep.capacity {
-                                    units.push(Unit {
-                                        site: site.name.clone(),
-                                        species: sp.clone(),
-                                        init,
-                                        sigma_target,
-                                        sigma_context,
-                                        tau,
-                                        k,
-                                        capacity,
-                                    });
+                                    for &candidates in &spec.sweep.candidates {
+                                        units.push(Unit {
+                                            site: site.name.clone(),
+                                            species: sp.clone(),
+                                            init,
+                                            sigma_target,
+                                            sigma_context,
+                                            tau,
+                                            k,
+                                            capacity,
+                                            candidates,
+                                        });
+                                    }
                                 }
                             }
                         }

@@ -147,6 +147,7 @@ pub(super) struct SweepToml {
     pub tau: Option<Spanned<OneOrMany<u32>>>,
     pub k: Option<Spanned<OneOrMany<usize>>>,
     pub capacity: Option<Spanned<OneOrMany<usize>>>,
+    pub candidates: Option<Spanned<OneOrMany<String>>>,
 }
 
 /// The 1-based line of a byte offset.

@@ -2,8 +2,10 @@
 //! library's own ([`Thresholds::PAPER`], `ContextParams::DEFAULT_*`).
 
 use super::raw::{Ctx, SweepToml};
+use crate::site::CandidateRule;
 use crate::survey::context::ContextParams;
 use crate::survey::scorer::Thresholds;
+use crate::util::choice::Choice;
 use crate::Result;
 
 /// The sweep, every list non-empty.
@@ -14,6 +16,13 @@ pub struct Sweep {
     pub tau: Vec<u32>,
     pub k: Vec<usize>,
     pub capacity: Vec<usize>,
+    /// The candidate rules (default `nearest` alone, left out of the identity then).
+    #[serde(skip_serializing_if = "is_nearest_only")]
+    pub candidates: Vec<CandidateRule>,
+}
+
+fn is_nearest_only(rules: &[CandidateRule]) -> bool {
+    rules == [CandidateRule::Nearest]
 }
 
 pub(super) fn sweep(cx: &Ctx<'_>, sw: SweepToml) -> Result<Sweep> {
@@ -49,11 +58,37 @@ pub(super) fn sweep(cx: &Ctx<'_>, sw: SweepToml) -> Result<Sweep> {
             ));
         }
     }
+    let (names, rule_span) = cx.list_or(
+        sw.candidates,
+        "sweep.candidates",
+        CandidateRule::default().choice_name().to_string(),
+    )?;
+    let mut candidates = Vec::with_capacity(names.len());
+    for name in &names {
+        let rule = CandidateRule::from_choice_name(name).ok_or_else(|| {
+            let known: Vec<&str> = CandidateRule::every()
+                .iter()
+                .map(|r| r.choice_name())
+                .collect();
+            cx.err(
+                &rule_span,
+                "sweep.candidates",
+                format!(
+                    "{name:?} is not a candidate rule; use {}",
+                    known.join(" or ")
+                ),
+            )
+        })?;
+        if !candidates.contains(&rule) {
+            candidates.push(rule);
+        }
+    }
     Ok(Sweep {
         sigma_target,
         sigma_context,
         tau,
         k,
         capacity,
+        candidates,
     })
 }
