@@ -113,6 +113,19 @@ fn human(s: &CheckSummary) -> String {
         site.cameras.len(),
         site.image_dir.display()
     );
+    let covering = crate::site::Covering::new(&site.grid, &site.images);
+    let turned = site.cameras.iter().filter(|c| c.heading_deg != 0.0).count();
+    out += &format!(
+        "overlap: {:.1} images cover a covered cell's centre on average; {turned} of {} images turned from north-up\n",
+        covering.mean_overlap(),
+        site.cameras.len()
+    );
+    if let Some(g) = &site.georef {
+        out += &format!(
+            "georef: {} + offset ({}, {})\n",
+            g.crs, g.offset.0, g.offset.1
+        );
+    }
     let holes: Vec<String> = s
         .holes
         .iter()

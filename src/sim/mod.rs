@@ -14,7 +14,7 @@ pub mod substrate;
 use crate::score::ScoreParams;
 use crate::site::{CandidateRule, Cell, Grid, Site};
 use crate::survey::clicks::Clicks;
-use crate::survey::context::SampleId;
+use crate::survey::context::{SampleBank, SampleId};
 use crate::survey::planner::CENTRE_BLOCK;
 use crate::survey::policy::{Policy, PolicyId};
 use crate::survey::scorer::{Scorer, Thresholds};
@@ -192,6 +192,17 @@ struct Trial {
 }
 
 impl Trial {
+    /// What the observer sees of the trial at step `step`, where it stands now.
+    fn step<'r>(&'r self, index: usize, step: usize, samples: &'r SampleBank) -> TrialStep<'r> {
+        TrialStep {
+            index,
+            step,
+            cell: self.survey.position(),
+            state: self.state(),
+            samples,
+        }
+    }
+
     fn state(&self) -> TrialState<'_> {
         TrialState {
             info: &self.info,
@@ -344,14 +355,7 @@ pub fn run_species_observed(
             let last = *trial.cum.last().unwrap_or(&0.0);
             trial.cum.push(last + gain);
             trial.path.push(here);
-            let at = TrialStep {
-                index,
-                step: t,
-                cell: here,
-                state: trial.state(),
-                samples: cache.samples(),
-            };
-            observer.visited(&at, gain);
+            observer.visited(&trial.step(index, t, cache.samples()), gain);
         }
         observer.progress(1);
         if t + 1 == cells {
@@ -376,17 +380,9 @@ pub fn run_species_observed(
         cache.prefetch(&needs)?;
         let mut seen = Vec::with_capacity(trials.len());
         for ((index, trial), &image) in trials.iter_mut().enumerate().zip(&observed) {
-            let here = trial.survey.position();
             let s = trial.survey.record(&mut cache, image)?;
             cache.stats.pushes += s.pushed as u64;
-            let at = TrialStep {
-                index,
-                step: t,
-                cell: here,
-                state: trial.state(),
-                samples: cache.samples(),
-            };
-            observer.recorded(&at, image, &s);
+            observer.recorded(&trial.step(index, t, cache.samples()), image, &s);
             seen.push(s);
         }
         // Each trial plans from its own state and RNG alone, so in parallel.

@@ -617,7 +617,7 @@ fn planner_parameters_are_set_in_the_file_and_land_in_results_columns() {
 
 #[test]
 fn the_candidate_rule_is_a_sweep_key_with_its_own_units_curves_and_column() {
-    let base = "name = \"rules\"\ntrials = 3\nbackend = \"cpu\"\npolicies = [\"target:fixed\", \"target+ec:running\"]\n\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
+    let base = "name = \"rules\"\ntrials = 3\nbackend = \"cpu\"\npolicies = [\"target:fixed\", \"target+ec:fixed\"]\n\n[[site]]\nname = \"s\"\nsynthetic = \"sparse\"\ndim = 16\ngrid = 10\npatch_side = 9\nspecies = [\"gorgonia\"]\n";
     let dir = tempdir();
     let exp = write_exp(
         dir.path(),
