@@ -2,11 +2,14 @@
 """The label page in headless Firefox, driven over WebDriver BiDi (Firefox's own remote
 protocol; it no longer speaks the DevTools protocol the Chromium test uses).
 
-It serves a site with `reefscout label`, opens the page, picks an image, clicks three
-patches and drags over three more with real pointer input, waits for the overlay, presses
-`s`, and checks that the saved clicks file holds exactly those patches and that the overlay
-changed at each of them. Then `u` undoes the drag and the right arrow opens the next image.
-Exits non-zero, with the reason, on any failure.
+It serves a site with `reefscout label`, opens the page, picks an image (checking that it
+and its thumbnail loaded, whatever the site's image format: Firefox shows no TIFF itself),
+clicks three patches and drags over three more with real pointer input, waits for the
+overlay, presses `s`, and checks that the saved clicks file holds exactly those patches,
+with the thresholds and the image's file, and that the overlay changed at each of them. On a
+site without ground truth it checks that the page shows no ground-truth panel. Then `u`
+undoes the drag and the right arrow opens the next image. Exits non-zero, with the reason,
+on any failure.
 
     tools/firefox_check.py --reefscout target/debug/reefscout --site DIR [--shot page.png]
 
@@ -127,6 +130,13 @@ async def drive(url, site_dir, shot):
             image = min(1, len(info["images"]) - 1)
             await evaluate(bidi, ctx, f"document.querySelector('#thumbs li[data-index=\"{image}\"]').click()")
             await wait_for(bidi, ctx, f"label.image === {image} && label.imageLoaded")
+            if not await evaluate(bidi, ctx, "document.getElementById('photo').naturalWidth > 0"):
+                raise RuntimeError(f"image {info['images'][image]} did not load")
+            thumb = f"document.querySelector('#thumbs li[data-index=\"{image}\"] img')"
+            await wait_for(bidi, ctx, f"{thumb}.complete && {thumb}.naturalWidth > 0")
+            panels = await evaluate(bidi, ctx, "document.getElementById('sitemap').layout.panels")
+            if panels != (3 if info["gt"] else 2):
+                raise RuntimeError(f"the site map has {panels} panels; ground truth: {info['gt'] is not None}")
             clicks = [n + 1, 2 * n + n // 2, (n - 2) * n + n - 2]
             row = n // 2 + 2
             drag = [row * n + 1, row * n + 2, row * n + 3]
@@ -163,8 +173,10 @@ async def drive(url, site_dir, shot):
             saved = os.path.join(site_dir, "clicks", f"{species}.json")
             with open(saved) as f:
                 doc = json.load(f)
-            if doc["image"] != info["images"][image] or doc["patches"] != expected:
-                raise RuntimeError(f"{saved} holds {doc}, expected image {info['images'][image]} patches {expected}")
+            sigma = await evaluate(bidi, ctx, "label.sigma")
+            if (doc["image"] != info["images"][image] or doc["patches"] != expected
+                    or doc.get("sigma") != sigma or not doc.get("file", "").endswith(info["images"][image])):
+                raise RuntimeError(f"{saved} holds {doc}, expected image {info['images'][image]} patches {expected} sigma {sigma}")
             if shot:
                 png = (await bidi.call("browsingContext.captureScreenshot", {"context": ctx}))["data"]
                 with open(shot, "wb") as f:
@@ -175,7 +187,8 @@ async def drive(url, site_dir, shot):
             await press(bidi, ctx, "\uE014")  # ArrowRight
             await wait_for(bidi, ctx, f"label.image === {image + 1}")
             version = await bidi.call("session.status", {})
-            print(f"firefox check: ok ({os.path.basename(FIREFOX)}; saved {saved} with {len(expected)} patches; {version.get('message', '')})")
+            truth = "with" if info["gt"] else "without"
+            print(f"firefox check: ok ({os.path.basename(FIREFOX)}; site {truth} ground truth; saved {saved} with {len(expected)} patches; {version.get('message', '')})")
             try:
                 await bidi.call("browser.close", {})
             except Exception:

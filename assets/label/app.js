@@ -18,8 +18,10 @@ const label = {
   mapVersion: -1,     // the editVersion the drawn site map belongs to
   scores: null,       // last /api/score answer for the overlay
   cells: null,        // last site map {target, context}
-  saved: null,        // last /api/clicks answer
+  saved: null,        // last /api/clicks answer, with the species it was saved for
+  commandSigma: null, // the thresholds the shown command carries
   crop: null,         // {x, y, side} of the centre crop in the image's own pixels
+  orthoSize: null,    // [width, height] of the orthomosaic thumbnail once it has loaded
 };
 window.label = label;
 
@@ -46,7 +48,7 @@ function buildBrowser() {
     const img = document.createElement("img");
     img.loading = "lazy";
     img.alt = name;
-    img.src = `/api/images/${encodeURIComponent(name)}`;
+    img.src = `/api/thumbs/${encodeURIComponent(name)}`;
     const span = document.createElement("span");
     span.textContent = name;
     li.append(img, span);
@@ -56,7 +58,7 @@ function buildBrowser() {
   if (label.site.thumbnail) {
     $("ortho-wrap").hidden = false;
     const ortho = new Image();
-    ortho.onload = () => drawOrtho(ortho);
+    ortho.onload = () => { label.orthoSize = [ortho.naturalWidth, ortho.naturalHeight]; drawOrtho(ortho); };
     ortho.src = "/api/thumbnail";
     $("ortho").addEventListener("click", (e) => {
       const cell = cellAt($("ortho"), e, 1);
@@ -274,20 +276,21 @@ function drawSiteMap() {
   const c = $("sitemap");
   const {rows, cols} = site;
   const gap = 8, top = 16;
-  const cellPx = Math.max(2, Math.floor((420 - 2 * gap) / (3 * cols)));
-  c.width = 3 * cols * cellPx + 2 * gap;
+  const n = site.gt ? 3 : 2;
+  const cellPx = Math.max(2, Math.floor((420 - (n - 1) * gap) / (n * cols)));
+  c.width = n * cols * cellPx + (n - 1) * gap;
   c.height = rows * cellPx + top;
-  c.layout = {cell: cellPx, gap, top};
+  c.layout = {cell: cellPx, gap, top, panels: n};
   const g = c.getContext("2d");
   g.fillStyle = "#0e1a22";
   g.fillRect(0, 0, c.width, c.height);
-  const gt = site.gt[label.species] || [];
   const cells = label.cells || {target: [], context: []};
+  // The ground-truth panel only where the site has ground truth.
   const panels = [
-    ["ground truth", gt, [61, 220, 132]],
     ["target", cells.target, [255, 90, 95]],
     ["context", cells.context, [77, 163, 255]],
   ];
+  if (site.gt) panels.unshift(["ground truth", site.gt[label.species] || [], [61, 220, 132]]);
   g.font = "11px sans-serif";
   panels.forEach(([name, values, rgb], k) => {
     const x0 = k * (cols * cellPx + gap);
@@ -347,20 +350,42 @@ async function rescore() {
 async function save() {
   if (!label.selection.length) { status("nothing to save: click some target patches"); return; }
   try {
+    const sigma = label.sigma.slice();
     const r = await api("/api/clicks", {
       species: label.species,
       image: label.site.images[label.image],
       patches: label.selection.slice(),
-      sigma: label.sigma.slice(),
+      sigma,
     });
-    label.saved = r;
+    label.saved = {...r, species: label.species};
     status(`saved ${r.path}`);
-    const cmd = $("command");
-    cmd.hidden = false;
-    cmd.textContent = r.command;
+    showCommand(r.command, sigma);
   } catch (err) {
     status(`error: ${err.message}`);
   }
+}
+
+function showCommand(text, sigma) {
+  const cmd = $("command");
+  cmd.hidden = false;
+  cmd.textContent = text;
+  label.commandSigma = sigma;
+}
+
+// After a save, the shown command follows the thresholds of the moment.
+let commandTimer = null;
+function refreshCommand() {
+  if (!label.saved) return;
+  clearTimeout(commandTimer);
+  commandTimer = setTimeout(async () => {
+    const sigma = label.sigma.slice();
+    try {
+      const r = await api("/api/command", {species: label.saved.species, sigma});
+      if (sigma.every((s, k) => s === label.sigma[k])) showCommand(r.command, sigma);
+    } catch (err) {
+      status(`error: ${err.message}`);
+    }
+  }, 120);
 }
 
 // ---- wiring -----------------------------------------------------------------------------
@@ -386,17 +411,23 @@ async function main() {
     drawSiteMap();
     rescore();
   });
-  const slider = $("sigma");
-  slider.value = label.sigma[0];
-  $("sigma-value").textContent = label.sigma[0].toFixed(2);
-  slider.addEventListener("input", () => {
-    label.sigma[0] = Number(slider.value);
-    $("sigma-value").textContent = label.sigma[0].toFixed(2);
-    label.editVersion++;
-    drawOverlay();
-    clearTimeout(sigmaTimer);
-    sigmaTimer = setTimeout(rescore, 120);
+  // The two thresholds: σ_target (index 0) and σ_context (index 1).
+  ["sigma-target", "sigma-context"].forEach((id, k) => {
+    const slider = $(id);
+    const shown = $(`${id}-value`);
+    slider.value = label.sigma[k];
+    shown.textContent = label.sigma[k].toFixed(2);
+    slider.addEventListener("input", () => {
+      label.sigma[k] = Number(slider.value);
+      shown.textContent = label.sigma[k].toFixed(2);
+      label.editVersion++;
+      drawOverlay();
+      clearTimeout(sigmaTimer);
+      sigmaTimer = setTimeout(rescore, 120);
+      refreshCommand();
+    });
   });
+  $("legend-gt").hidden = !site.gt;
   $("undo").addEventListener("click", undo);
   $("save").addEventListener("click", save);
   const ov = $("overlay");
@@ -405,7 +436,7 @@ async function main() {
   ov.addEventListener("pointerup", onPointerUp);
   ov.addEventListener("pointercancel", onPointerUp);
   $("sitemap").addEventListener("click", (e) => {
-    const cell = cellAt($("sitemap"), e, 3);
+    const cell = cellAt($("sitemap"), e, $("sitemap").layout.panels);
     if (cell !== null) openImage(site.candidate[cell]);
   });
   document.addEventListener("keydown", (e) => {

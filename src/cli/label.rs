@@ -11,10 +11,12 @@ use std::sync::Arc;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct LabelArgs {
-    /// Site directory (site.toml, cameras.csv, labels, images, embedding store).
+    /// Site directory (site.toml, cameras.csv, images, embedding store; ground truth is
+    /// shown where it has some).
     #[arg(long)]
     pub site: PathBuf,
-    /// The species the page opens with (default: the site's first).
+    /// The species the page opens with (default: the site's first); on a site without
+    /// species, it names the target and its clicks file.
     #[arg(long)]
     pub species: Option<String>,
     /// TCP port (0 picks a free one).
@@ -26,7 +28,7 @@ pub struct LabelArgs {
     /// Allow a --host other than loopback (the page has no authentication).
     #[arg(long)]
     pub allow_remote: bool,
-    /// Default thresholds σ_target,σ_context (the page's slider moves σ_target).
+    /// Default thresholds σ_target,σ_context (the page's two sliders move them).
     #[arg(long, value_delimiter = ',', default_value = sigma_default())]
     pub sigma: Vec<f32>,
     #[command(flatten)]
@@ -71,7 +73,7 @@ pub fn run(args: &LabelArgs) -> anyhow::Result<()> {
         println!(
             "reefscout label: site {} ({} images, loaded in {:.1} s) at http://{bound}/ \
              (Ctrl-C stops)",
-            state.site.name,
+            state.name(),
             state.names.len(),
             state.load_s
         );

@@ -143,7 +143,7 @@ pub fn check_header(path: &Path) -> Result<(u32, u32)> {
         .map_err(|e| Error::io("read image", path, e))?;
     if reader.format() == Some(ImageFormat::Jpeg)
         && !ends_with_eoi(path)?
-        && !jpeg_is_complete(&read_bytes(path)?)
+        && !jpeg_is_complete(&read_image_bytes(path)?)
     {
         return Err(truncated_jpeg(path));
     }
@@ -178,7 +178,7 @@ fn truncated_jpeg(path: &Path) -> Error {
 }
 
 /// Reads a whole image file, refusing a non-regular file or one over [`MAX_FILE_BYTES`].
-fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+pub fn read_image_bytes(path: &Path) -> Result<Vec<u8>> {
     crate::util::inputs::check_regular_file(path, "image", MAX_FILE_BYTES)?;
     let file = File::open(path).map_err(|e| Error::io("open image", path, e))?;
     let mut bytes = Vec::new();
@@ -277,7 +277,7 @@ fn check_min_side(path: &Path, w: u32, h: u32) -> Result<()> {
 /// Decodes an image and applies its EXIF orientation, refusing a JPEG cut short and an
 /// image whose shorter side is under [`PATCH_SIZE`]. Errors name the file.
 pub fn load_image(path: &Path) -> Result<DynamicImage> {
-    let bytes = read_bytes(path)?;
+    let bytes = read_image_bytes(path)?;
     decode_bytes(path, &bytes)
 }
 

@@ -1,6 +1,8 @@
-//! The operator's clicks file (`simulate --exemplars`, `online --exemplars`, and what the
-//! label page saves): an image by name and its patches, or pixel clicks mapped through the
-//! store's resize and centre crop.
+//! The operator's clicks file (`simulate --exemplars`, `online --exemplars`, an experiment's
+//! `[site.clicks]`, and what the label page saves): an image by name and its patches, or pixel
+//! clicks mapped through the store's resize and centre crop. The page also records the
+//! thresholds it showed (`sigma`) and the image's file (`file`); both are information for the
+//! reader of the file and change no run: the σ a run uses is its `--sigma` or its sweep's.
 
 use crate::embed::preprocess::{load_image, pixel_to_patch};
 use crate::site::manifest::SiteDir;
@@ -17,6 +19,12 @@ struct ClicksFile {
     pixels: Option<Vec<[f64; 2]>>,
     #[serde(default)]
     patches: Option<Vec<usize>>,
+    /// `[σ_target, σ_context]` the clicks were made at: checked for its shape, never used.
+    #[serde(default, rename = "sigma")]
+    _sigma: Option<[f32; 2]>,
+    /// The image's file, as the label page found it: never used.
+    #[serde(default, rename = "file")]
+    _file: Option<String>,
 }
 
 /// Reads a clicks file and maps it onto the site: the image by name, pixel clicks through the

@@ -1,15 +1,18 @@
 //! The operator's label page (`reefscout label`): the one step of the method that needs a
 //! person. The operator picks an image of the site, clicks a few patches of the target, sees
 //! the one-shot detections over the image and over the whole site at once, and saves the
-//! clicks in the format `simulate --exemplars` reads.
+//! clicks in the format `simulate --exemplars` reads. It opens any site, a new survey without
+//! ground truth included, and writes nothing into it but `clicks/`.
 //!
 //! - [`state`] loads the site and its store once and precomputes what no click changes;
+//! - [`images`] sends the site's images in forms a browser shows, and their thumbnails;
 //! - [`scoring`] turns a set of clicked patches into the image overlay and the site map,
 //!   through the scoring engine and the simulator's context-sample rule;
 //! - [`routes`] is the HTTP API and the page's assets (embedded in the binary), on axum;
 //! - [`Server`] binds, serves and stops it, from the command line or from a test.
 
 pub mod assets;
+pub mod images;
 pub mod routes;
 pub mod scoring;
 pub mod state;

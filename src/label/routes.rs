@@ -2,20 +2,25 @@
 //! call it), and the page's embedded assets:
 //!
 //! - `GET /`, `/app.js`, `/style.css`: the page;
-//! - `GET /api/site`: the site's shape, species, images (store order) and per-cell ground
-//!   truth and candidate images;
-//! - `GET /api/images/{name}`: an image file of the site, only by a name the site lists;
+//! - `GET /api/site`: the site's shape, species, images (store order), candidate images and,
+//!   where the site has ground truth, its per-cell truth;
+//! - `GET /api/images/{name}`: an image of the site, only by a name the site lists, in a
+//!   format a browser shows ([`super::images`]);
+//! - `GET /api/thumbs/{name}`: its thumbnail, made once and kept in memory;
 //! - `GET /api/thumbnail`: the orthomosaic thumbnail, where the site has one;
 //! - `POST /api/score`: clicks → the image overlay and the site map;
-//! - `POST /api/clicks`: saves `DIR/clicks/<species>.json` atomically.
+//! - `POST /api/clicks`: saves `DIR/clicks/<species>.json` atomically;
+//! - `POST /api/command`: the survey command for a species' saved clicks at given σ.
 //!
 //! A bad request gets a 4xx with `{"error": "field …: …", "field": …}`; bodies over
 //! [`super::BODY_LIMIT`] get a 413; every other path is a 404.
 
 use super::assets;
+use super::images::{Form, Served};
 use super::scoring::{self, ScoreRequest};
-use super::state::{check_sigma, LabelState};
+use super::state::{is_clicks_name, LabelState};
 use super::BODY_LIMIT;
+use crate::survey::scorer::Thresholds;
 use crate::util::atomic::write_atomic;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -80,9 +85,11 @@ pub fn router(state: Shared) -> Router {
         .route("/style.css", get(|| async { asset("style.css") }))
         .route("/api/site", get(site))
         .route("/api/images/{name}", get(image))
+        .route("/api/thumbs/{name}", get(thumb))
         .route("/api/thumbnail", get(thumbnail))
         .route("/api/score", post(score))
         .route("/api/clicks", post(clicks))
+        .route("/api/command", post(command))
         .fallback(|uri: Uri| async move {
             ApiError::not_found(
                 "path",
@@ -151,7 +158,7 @@ fn image_of(state: &LabelState, name: &str) -> Result<usize, ApiError> {
 
 /// Checks patch indices against the grid, merging duplicates (order kept).
 fn patches_of(state: &LabelState, patches: &[usize]) -> Result<Vec<usize>, ApiError> {
-    let p = state.site.store.patches();
+    let p = state.store.patches();
     let mut out = Vec::with_capacity(patches.len());
     for (k, &q) in patches.iter().enumerate() {
         if q >= p {
@@ -169,13 +176,13 @@ fn patches_of(state: &LabelState, patches: &[usize]) -> Result<Vec<usize>, ApiEr
 
 fn species_of(state: &LabelState, name: Option<&str>) -> Result<usize, ApiError> {
     match name {
-        None => Ok(state.species),
+        None => Ok(state.species_default),
         Some(name) => state.species_index(name).ok_or_else(|| {
             ApiError::bad(
                 "species",
                 format!(
                     "{name:?} is not a species of the site ({})",
-                    state.site.species.join(", ")
+                    state.species.join(", ")
                 ),
             )
         }),
@@ -183,61 +190,64 @@ fn species_of(state: &LabelState, name: Option<&str>) -> Result<usize, ApiError>
 }
 
 async fn site(State(state): State<Shared>) -> Json<Value> {
-    let site = &state.site;
-    let cells = site.grid.cells();
-    let gt: serde_json::Map<String, Value> = site
-        .species
-        .iter()
-        .enumerate()
-        .map(|(s, name)| {
-            let per_cell: Vec<f64> = (0..cells).map(|c| site.gt(c, s)).collect();
-            (name.clone(), json!(per_cell))
-        })
-        .collect();
+    let grid = &state.dir.grid;
+    let gt: Option<serde_json::Map<String, Value>> = state.truth.as_ref().map(|_| {
+        state
+            .species
+            .iter()
+            .enumerate()
+            .map(|(s, name)| (name.clone(), json!(state.gt_cells(s))))
+            .collect()
+    });
     Json(json!({
-        "name": site.name,
-        "rows": site.grid.rows,
-        "cols": site.grid.cols,
+        "name": state.name(),
+        "rows": grid.rows,
+        "cols": grid.cols,
         "grid_side": state.side,
         "size": state.size,
-        "species": site.species,
+        "species": state.species,
         "images": state.names,
         "thumbnail": state.thumbnail.is_some(),
         "patch_size": state.patch_size,
-        "species_default": site.species[state.species],
-        "sigma": state.config.sigma,
+        "species_default": state.species[state.species_default],
+        "sigma": state.thresholds.decimal_f64(),
         "k": state.config.k,
         "seed": state.config.seed,
-        "candidate": site.candidate,
+        "candidate": state.dir.candidate,
+        "ground_truth": gt.is_some(),
         "gt": gt,
     }))
 }
 
-fn mime_of(name: &str) -> &'static str {
-    let lower = name.to_ascii_lowercase();
-    match lower.rsplit('.').next() {
-        Some("jpg" | "jpeg") => "image/jpeg",
-        Some("png") => "image/png",
-        Some("tif" | "tiff") => "image/tiff",
-        _ => "application/octet-stream",
-    }
+fn send(served: Served) -> Response {
+    ([(header::CONTENT_TYPE, served.mime)], served.bytes).into_response()
 }
 
-async fn send_file(path: std::path::PathBuf, mime: &'static str) -> Result<Response, ApiError> {
-    let bytes = tokio::fs::read(&path)
+/// An image of the site in `form`; names the site does not list are a 404.
+async fn image_in(state: &LabelState, name: &str, form: Form) -> Result<Response, ApiError> {
+    let i = state.image_index(name).ok_or_else(|| {
+        ApiError::not_found("name", format!("{name:?} is not an image of the site"))
+    })?;
+    let served = state
+        .images
+        .image(i, &state.image_path(i), form)
         .await
-        .map_err(|e| ApiError::internal(format!("read {}: {e}", path.display())))?;
-    Ok(([(header::CONTENT_TYPE, mime)], bytes).into_response())
+        .map_err(ApiError::internal)?;
+    Ok(send(served))
 }
 
 async fn image(
     State(state): State<Shared>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Response, ApiError> {
-    let i = state.image_index(&name).ok_or_else(|| {
-        ApiError::not_found("name", format!("{name:?} is not an image of the site"))
-    })?;
-    send_file(state.image_path(i), mime_of(&name)).await
+    image_in(&state, &name, Form::Full).await
+}
+
+async fn thumb(
+    State(state): State<Shared>,
+    UrlPath(name): UrlPath<String>,
+) -> Result<Response, ApiError> {
+    image_in(&state, &name, Form::Thumb).await
 }
 
 async fn thumbnail(State(state): State<Shared>) -> Result<Response, ApiError> {
@@ -245,8 +255,12 @@ async fn thumbnail(State(state): State<Shared>) -> Result<Response, ApiError> {
         .thumbnail
         .clone()
         .ok_or_else(|| ApiError::not_found("thumbnail", "the site has no [images] thumbnail"))?;
-    let name = path.display().to_string();
-    send_file(path, mime_of(&name)).await
+    let served = state
+        .images
+        .ortho(&path)
+        .await
+        .map_err(ApiError::internal)?;
+    Ok(send(served))
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -271,10 +285,8 @@ async fn score(
     let body: ScoreBody = parse(body)?;
     let image = image_of(&state, &body.image)?;
     let patches = patches_of(&state, &body.patches)?;
-    let sigma = match &body.sigma {
-        Some(s) => check_sigma("sigma", s).map_err(|e| ApiError::bad("sigma", e.to_string()))?,
-        None => state.config.sigma,
-    };
+    let sigma = sigma_of(&state, body.sigma.as_deref())?;
+    let sigma = [sigma.target(), sigma.context()];
     let species = species_of(&state, body.species.as_deref())?;
     let req = ScoreRequest {
         image,
@@ -307,9 +319,32 @@ struct ClicksBody {
     species: String,
     image: String,
     patches: Vec<usize>,
-    /// The thresholds the page shows, for the printed command (default: the server's).
+    /// The thresholds the page shows, recorded in the file and used in the printed command
+    /// (default: the server's).
     #[serde(default)]
     sigma: Option<Vec<f32>>,
+}
+
+/// The species named in a request, checked to name a file under `clicks/`.
+fn clicks_species(state: &LabelState, name: &str) -> Result<String, ApiError> {
+    let species = species_of(state, Some(name))?;
+    let name = state.species[species].clone();
+    if !is_clicks_name(&name) {
+        return Err(ApiError::bad(
+            "species",
+            format!("{name:?} cannot name a file under clicks/"),
+        ));
+    }
+    Ok(name)
+}
+
+fn sigma_of(state: &LabelState, sigma: Option<&[f32]>) -> Result<Thresholds, ApiError> {
+    match sigma {
+        Some(s) => {
+            Thresholds::from_slice("sigma", s).map_err(|e| ApiError::bad("sigma", e.to_string()))
+        }
+        None => Ok(state.thresholds),
+    }
 }
 
 async fn clicks(
@@ -317,31 +352,20 @@ async fn clicks(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<Value>, ApiError> {
     let body: ClicksBody = parse(body)?;
-    let species = species_of(&state, Some(&body.species))?;
-    let name = state.site.species[species].clone();
-    if name.is_empty()
-        || name.starts_with('.')
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-    {
-        return Err(ApiError::bad(
-            "species",
-            format!("{name:?} cannot name a file under clicks/"),
-        ));
-    }
+    let name = clicks_species(&state, &body.species)?;
     let image = image_of(&state, &body.image)?;
     let patches = patches_of(&state, &body.patches)?;
     if patches.is_empty() {
         return Err(ApiError::bad("patches", "no patch is selected"));
     }
-    let sigma = match &body.sigma {
-        Some(s) => check_sigma("sigma", s).map_err(|e| ApiError::bad("sigma", e.to_string()))?,
-        None => state.config.sigma,
-    };
-    let file = json!({"image": state.names[image], "patches": patches});
+    let sigma = sigma_of(&state, body.sigma.as_deref())?;
+    let file = json!({
+        "image": state.names[image],
+        "patches": patches,
+        "sigma": sigma.decimal_f64(),
+        "file": state.image_file(image),
+    });
     let path = state.clicks_path(&name);
-    let path = std::path::absolute(&path).unwrap_or(path);
     let text = serde_json::to_string_pretty(&file).map_err(ApiError::internal)? + "\n";
     let target = path.clone();
     tokio::task::spawn_blocking(move || {
@@ -354,7 +378,31 @@ async fn clicks(
     .await
     .map_err(ApiError::internal)?
     .map_err(ApiError::internal)?;
-    let command = state.simulate_command(&name, &path, sigma);
+    let command = state.survey_command(&name, &path, sigma);
+    Ok(Json(
+        json!({"path": path.display().to_string(), "command": command}),
+    ))
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CommandBody {
+    species: String,
+    #[serde(default)]
+    sigma: Option<Vec<f32>>,
+}
+
+/// The survey command for the species' clicks file at the thresholds of the moment, so the
+/// page's command follows the sliders after a save.
+async fn command(
+    State(state): State<Shared>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<Value>, ApiError> {
+    let body: CommandBody = parse(body)?;
+    let name = clicks_species(&state, &body.species)?;
+    let sigma = sigma_of(&state, body.sigma.as_deref())?;
+    let path = state.clicks_path(&name);
+    let command = state.survey_command(&name, &path, sigma);
     Ok(Json(
         json!({"path": path.display().to_string(), "command": command}),
     ))

@@ -48,9 +48,9 @@ pub struct Scored {
 /// Scores one set of clicks. No clicks give zeros everywhere (no exemplar, no detection).
 pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
     let start = Instant::now();
-    let store = &state.site.store;
+    let store = &state.store;
     let (p, dim) = (store.patches(), store.dim());
-    let cells = state.site.grid.cells();
+    let cells = state.dir.grid.cells();
     if req.patches.is_empty() {
         return Ok(Scored {
             target: vec![0.0; p],
@@ -95,11 +95,7 @@ pub fn score(state: &LabelState, req: &ScoreRequest) -> Result<Scored> {
         .pop()
         .map(|s| s.class)
         .unwrap_or_default();
-    let key = Key::new(
-        state.config.seed,
-        &state.site.name,
-        &state.site.species[req.species],
-    );
+    let key = Key::new(state.config.seed, state.name(), &state.species[req.species]);
     let mut bank = SampleBank::new(key, state.config.k, dim);
     let sample = bank.draw(req.image, &class_t, |q| store.patch(req.image, q))?;
     let context = bank.set(sample);

@@ -1,5 +1,7 @@
 //! The label server's state: the site and its store, loaded once, and what no click changes,
-//! precomputed at start-up so that a click costs only the scoring it needs.
+//! precomputed at start-up so that a click costs only the scoring it needs. A site without
+//! ground truth (a new survey) opens too: it then has no per-cell truth, and its one target
+//! is named by `--species`.
 //!
 //! The site map shows, per cell, the detections in the centre sub-block of the cell's
 //! candidate image (what the simulator's heatmaps and the planner read). Those patches are
@@ -7,11 +9,12 @@
 //! 37×37 grid), so the map scores only them; the store keeps each row's inverse norm, so
 //! nothing is normalised per click.
 
+use super::images::BrowserImages;
+use crate::experiment::source::SiteLayout;
 use crate::score::backend::{make_engine, BackendChoice};
 use crate::score::{block_bounds, ScoreEngine};
 use crate::sim::SimConfig;
 use crate::site::manifest::SiteDir;
-use crate::site::Site;
 use crate::store::PatchStore;
 use crate::survey::context::ContextParams;
 use crate::survey::scorer::Thresholds;
@@ -25,7 +28,8 @@ pub struct LabelConfig {
     /// The site directory (site.toml, cameras, labels, images, embedding store).
     pub site: PathBuf,
     /// The species the page opens with and the context sample is keyed by (default: the
-    /// site's first species).
+    /// site's first species; on a site without species, the target's name, default
+    /// [`LabelConfig::DEFAULT_TARGET`]).
     pub species: Option<String>,
     /// Default thresholds `[σ_target, σ_context]` (default [`Thresholds::PAPER`]).
     pub sigma: [f32; 2],
@@ -41,6 +45,9 @@ impl LabelConfig {
     pub const DEFAULT_PORT: u16 = 8787;
     /// The address bound unless told otherwise: loopback only.
     pub const DEFAULT_HOST: &str = "127.0.0.1";
+    /// The target's name on a site without species (no ground truth) unless `--species`
+    /// names it.
+    pub const DEFAULT_TARGET: &str = "target";
 
     /// `simulate`'s defaults: the paper's thresholds and K, seed 0, the auto backend.
     pub fn new(site: impl Into<PathBuf>) -> Self {
@@ -65,8 +72,12 @@ pub fn check_sigma(field: &str, sigma: &[f32]) -> Result<[f32; 2]> {
 /// Everything the routes read; built once, shared by every request.
 pub struct LabelState {
     pub config: LabelConfig,
+    /// `config.sigma`, checked.
+    pub thresholds: Thresholds,
+    /// The site directory, ground truth loaded where it has some.
     pub dir: SiteDir,
-    pub site: Site,
+    /// The patch embeddings, one image per camera in camera order.
+    pub store: PatchStore,
     pub engine: Box<dyn ScoreEngine>,
     /// The backend's one-line notice, if `auto` fell back to the CPU engine.
     pub notice: Option<String>,
@@ -77,8 +88,13 @@ pub struct LabelState {
     pub size: usize,
     pub patch_size: usize,
     pub side: usize,
-    /// The default species' index.
-    pub species: usize,
+    /// The species the page offers: the site's, or on a site without species the one target
+    /// `--species` names (default [`LabelConfig::DEFAULT_TARGET`]).
+    pub species: Vec<String>,
+    /// The index in `species` the page opens with.
+    pub species_default: usize,
+    /// Ground-truth area `[cells, species]`, where the site has ground truth for `species`.
+    pub truth: Option<Vec<f64>>,
     /// The centre sub-block patches of every distinct candidate image, `[candidates,
     /// w², dim]`, with `centre_images[j]` the site image of row j.
     pub centre: PatchStore,
@@ -87,38 +103,63 @@ pub struct LabelState {
     pub cell_rows: Vec<usize>,
     /// Where the orthomosaic thumbnail is, if the site has one.
     pub thumbnail: Option<PathBuf>,
+    /// The images in the forms the browser is sent, thumbnails cached in memory.
+    pub images: BrowserImages,
     /// Seconds the loading and the precomputation took.
     pub load_s: f64,
 }
 
-/// Loads a site directory with its store: the one place the label page does, so it is easy
-/// to re-point.
-fn load(dir: &Path) -> Result<(SiteDir, Site, usize, usize)> {
-    let loaded = crate::experiment::source::load_site(dir)?;
-    let meta = loaded.store.meta();
-    let (size, patch) = (meta.job.size, meta.job.patch_size);
-    Ok((loaded.dir, loaded.site, size, patch))
+/// Whether `name` can name a file under `clicks/` as it is: ASCII letters, digits, `-`, `_`
+/// and `.`, not starting with `.`.
+pub fn is_clicks_name(name: &str) -> bool {
+    !name.is_empty()
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+}
+
+/// The species the page offers and the one it opens with: the site's, or, where the site
+/// names none (no ground truth), the target that `--species` names.
+fn species_of(dir: &SiteDir, asked: Option<&str>) -> Result<(Vec<String>, usize)> {
+    if dir.species.is_empty() {
+        let name = asked.unwrap_or(LabelConfig::DEFAULT_TARGET);
+        if !is_clicks_name(name) {
+            return Err(Error::config(
+                "--species",
+                name,
+                "names the clicks file clicks/<species>.json: use ASCII letters, digits, \
+                 '-', '_' and '.', not starting with '.'",
+            ));
+        }
+        return Ok((vec![name.to_string()], 0));
+    }
+    let default = match asked {
+        Some(name) => dir.species_index(name)?,
+        None => 0,
+    };
+    Ok((dir.species.clone(), default))
 }
 
 impl LabelState {
-    /// Loads the site and its store, builds the engine, and precomputes the centre blocks.
+    /// Loads the site (with or without ground truth) and its store, builds the engine, and
+    /// precomputes the centre blocks.
     pub fn load(config: LabelConfig) -> Result<LabelState> {
         let start = std::time::Instant::now();
-        check_sigma("--sigma", &config.sigma)?;
+        let thresholds = Thresholds::from_slice("--sigma", &config.sigma)?;
         if config.k == 0 {
             return Err(Error::config("--k", 0, "must be ≥ 1"));
         }
-        let (dir, site, size, patch_size) = load(&config.site)?;
-        let species =
-            match &config.species {
-                Some(name) => dir.species_index(name)?,
-                None if dir.species.is_empty() => return Err(Error::format(
-                    &dir.manifest_path,
-                    "[ground_truth.species] names no species; the page saves clicks per species",
-                )),
-                None => 0,
-            };
-        let side = crate::store::grid_side("site store", site.store.patches())?;
+        let SiteLayout {
+            dir,
+            store: file,
+            patches: store,
+        } = SiteLayout::load(&config.site)?;
+        let (size, patch_size) = (file.meta().job.size, file.meta().job.patch_size);
+        drop(file);
+        let (species, species_default) = species_of(&dir, config.species.as_deref())?;
+        let truth = (dir.has_ground_truth && !dir.species.is_empty()).then(|| dir.gt_area());
+        let side = crate::store::grid_side("site store", store.patches())?;
         if side < 3 {
             return Err(Error::input(
                 "site store",
@@ -135,7 +176,7 @@ impl LabelState {
         // The centre sub-block of each distinct candidate image, copied once.
         let bounds = block_bounds(side, 3);
         let (lo, hi) = (bounds[1], bounds[2]);
-        let mut centre_images: Vec<usize> = site.candidate.clone();
+        let mut centre_images: Vec<usize> = dir.candidate.clone();
         centre_images.sort_unstable();
         centre_images.dedup();
         let row_of: HashMap<usize, usize> = centre_images
@@ -143,14 +184,14 @@ impl LabelState {
             .enumerate()
             .map(|(j, &i)| (i, j))
             .collect();
-        let cell_rows = site.candidate.iter().map(|i| row_of[i]).collect();
-        let dim = site.store.dim();
+        let cell_rows = dir.candidate.iter().map(|i| row_of[i]).collect();
+        let dim = store.dim();
         let w = hi - lo;
         let mut data = Vec::with_capacity(centre_images.len() * w * w * dim);
         for &image in &centre_images {
             for r in lo..hi {
                 for c in lo..hi {
-                    data.extend_from_slice(site.store.patch(image, r * side + c));
+                    data.extend_from_slice(store.patch(image, r * side + c));
                 }
             }
         }
@@ -163,8 +204,10 @@ impl LabelState {
         )?;
         let (engine, notice) = make_engine(config.backend)?;
         let thumbnail = dir.thumbnail.clone();
+        let images = BrowserImages::new(names.len());
         Ok(LabelState {
             config,
+            thresholds,
             thumbnail,
             names,
             index,
@@ -172,15 +215,23 @@ impl LabelState {
             patch_size,
             side,
             species,
+            species_default,
+            truth,
             centre,
             centre_images,
             cell_rows,
             engine,
             notice,
+            images,
             load_s: start.elapsed().as_secs_f64(),
             dir,
-            site,
+            store,
         })
+    }
+
+    /// The site's name.
+    pub fn name(&self) -> &str {
+        &self.dir.name
     }
 
     /// The index of the image named `name`, if the site has it.
@@ -193,26 +244,53 @@ impl LabelState {
         self.dir.image_dir.join(&self.names[i])
     }
 
-    /// The species' index, if the site has it.
+    /// The file of image `i` as a clicks file records it: relative to the site directory
+    /// where it lies under it (`images/a.tif`), else as the site names it.
+    pub fn image_file(&self, i: usize) -> String {
+        let path = self.image_path(i);
+        path.strip_prefix(&self.dir.dir)
+            .unwrap_or(&path)
+            .display()
+            .to_string()
+    }
+
+    /// The species' index in [`LabelState::species`], if the page offers it.
     pub fn species_index(&self, name: &str) -> Option<usize> {
-        self.site.species.iter().position(|s| s == name)
+        self.species.iter().position(|s| s == name)
     }
 
-    /// Where the clicks of `species` are saved: `DIR/clicks/<species>.json`.
+    /// Ground-truth area of `species` in every cell, where the site has ground truth.
+    pub fn gt_cells(&self, species: usize) -> Option<Vec<f64>> {
+        let truth = self.truth.as_ref()?;
+        let n = self.species.len();
+        Some(
+            (0..self.dir.grid.cells())
+                .map(|c| truth[c * n + species])
+                .collect(),
+        )
+    }
+
+    /// Where the clicks of `species` are saved: `DIR/clicks/<species>.json`, absolute.
     pub fn clicks_path(&self, species: &str) -> PathBuf {
-        self.dir.dir.join("clicks").join(format!("{species}.json"))
+        absolute(&self.dir.dir.join("clicks").join(format!("{species}.json")))
     }
 
-    /// The command line that runs the survey with a saved clicks file.
-    pub fn simulate_command(&self, species: &str, clicks: &Path, sigma: [f32; 2]) -> String {
-        let site = self.dir.dir.display().to_string();
+    /// The command that runs the survey with a saved clicks file at thresholds `sigma`, every
+    /// path in it absolute: `simulate` where the site has ground truth to reward, else the
+    /// vehicle's `online`.
+    pub fn survey_command(&self, species: &str, clicks: &Path, sigma: Thresholds) -> String {
+        let site = absolute(&self.dir.dir).display().to_string();
+        let verb = if self.truth.is_some() {
+            "simulate"
+        } else {
+            "online"
+        };
         let mut cmd = format!(
-            "reefscout simulate --site {} --species {} --exemplars {} --sigma {},{}",
+            "reefscout {verb} --site {} --species {} --exemplars {} --sigma {}",
             shell_word(&site),
             shell_word(species),
-            shell_word(&clicks.display().to_string()),
-            sigma[0],
-            sigma[1],
+            shell_word(&absolute(clicks).display().to_string()),
+            sigma.flag_text(),
         );
         if self.config.seed != SimConfig::DEFAULT_SEED {
             cmd += &format!(" --seed {}", self.config.seed);
@@ -220,8 +298,18 @@ impl LabelState {
         if self.config.k != ContextParams::DEFAULT_K {
             cmd += &format!(" --k {}", self.config.k);
         }
-        cmd + &format!(" --out {}", shell_word(&format!("out/{species}")))
+        if self.truth.is_some() {
+            let out = absolute(&Path::new("out").join(species));
+            cmd += &format!(" --out {}", shell_word(&out.display().to_string()));
+        }
+        cmd
     }
+}
+
+/// `path` made absolute against the working directory (not resolving links), or as it is
+/// where that fails.
+fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
 }
 
 /// Quotes a word for a POSIX shell where it needs quoting.

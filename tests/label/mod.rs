@@ -12,6 +12,7 @@ mod firefox;
 mod speed;
 
 use crate::common::{reefscout, tempdir};
+use reefscout::label::images::THUMB_PX;
 use reefscout::label::{check_host, LabelConfig, LabelState, Server, BODY_LIMIT};
 use reefscout::score::backend::BackendChoice;
 use reefscout::site::manifest::SiteDir;
@@ -28,8 +29,45 @@ pub const GRID: usize = 6;
 pub const SIDE: usize = 9;
 const DIM: usize = 32;
 
+/// The variants of the test site: its image format and whether it has ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Variant {
+    /// Images (and the orthomosaic thumbnail) as TIFF instead of the rendered JPEG (PNG).
+    pub tiff: bool,
+    /// `site.toml` keeps `[ground_truth]` (without it the label raster is removed too).
+    pub ground_truth: bool,
+}
+
+impl Variant {
+    pub const RENDERED: Variant = Variant {
+        tiff: false,
+        ground_truth: true,
+    };
+    /// A new survey: TIFF imagery, no ground truth.
+    pub const NEW_SURVEY: Variant = Variant {
+        tiff: true,
+        ground_truth: false,
+    };
+}
+
 /// Renders the test site into `dir` and writes its store; returns the site directory.
 pub fn make_site(dir: &Path) -> PathBuf {
+    make_site_as(dir, Variant::RENDERED)
+}
+
+/// Re-encodes `from` (any format the image crate reads) as an uncompressed TIFF at `to`,
+/// and removes `from`.
+fn to_tiff(from: &Path, to: &Path) {
+    let img = image::open(from).unwrap_or_else(|e| panic!("decode {}: {e}", from.display()));
+    img.to_rgb8()
+        .save_with_format(to, image::ImageFormat::Tiff)
+        .unwrap();
+    std::fs::remove_file(from).unwrap();
+}
+
+/// The test site in `variant`: rendered, then its images converted and its ground truth
+/// removed as asked, then its store written under the final image names.
+pub fn make_site_as(dir: &Path, variant: Variant) -> PathBuf {
     let site = dir.join("site");
     let spec = RenderSpec {
         grid: GRID,
@@ -39,12 +77,38 @@ pub fn make_site(dir: &Path) -> PathBuf {
         ..RenderSpec::new(SiteKind::Sparse)
     };
     render_site(&spec, &site).expect("render the test site");
-    let names: Vec<String> = SiteDir::load(&site)
-        .expect("load the rendered site")
+    let manifest = site.join("site.toml");
+    let mut toml = std::fs::read_to_string(&manifest).unwrap();
+    if variant.tiff {
+        let csv = std::fs::read_to_string(site.join("cameras.csv")).unwrap();
+        for c in SiteDir::load(&site).unwrap().cameras {
+            let tif = Path::new(&c.image).with_extension("tif");
+            to_tiff(
+                &site.join("images").join(&c.image),
+                &site.join("images").join(tif),
+            );
+        }
+        std::fs::write(site.join("cameras.csv"), csv.replace(".jpg,", ".tif,")).unwrap();
+        to_tiff(&site.join("ortho_thumb.png"), &site.join("ortho_thumb.tif"));
+        toml = toml.replace("ortho_thumb.png", "ortho_thumb.tif");
+    }
+    if !variant.ground_truth {
+        let at = toml
+            .find("[ground_truth]")
+            .expect("a rendered site has ground truth");
+        toml.truncate(at);
+        std::fs::remove_file(site.join("labels.png")).unwrap();
+    }
+    std::fs::write(&manifest, toml).unwrap();
+    let names: Vec<String> = SiteDir::load_layout(&site)
+        .expect("load the site")
         .cameras
         .iter()
         .map(|c| c.image.clone())
         .collect();
+    if variant.tiff {
+        assert!(names.iter().all(|n| n.ends_with(".tif")), "{names:?}");
+    }
     let synthetic = generate(&SyntheticSpec {
         grid: GRID,
         site_m: 4.0,
@@ -75,32 +139,36 @@ pub fn make_site(dir: &Path) -> PathBuf {
     site
 }
 
+/// The test site's ground truth per patch (for choosing clicks), from the site itself.
+fn patch_truth(state: &LabelState) -> reefscout::site::manifest::PatchTruth {
+    state.dir.patch_truth(state.side)
+}
+
 /// A species of the test site with ground truth, and the image richest in it.
 pub fn species_and_image(state: &LabelState) -> (String, usize) {
-    let site = &state.site;
-    let s = (0..site.species.len())
-        .max_by(|&a, &b| site.gt_total(a).total_cmp(&site.gt_total(b)))
-        .unwrap();
-    assert!(site.gt_total(s) > 0.0, "the test site has no target area");
-    let p = site.store.patches();
-    let n = site.species.len();
-    let image = (0..site.store.images())
+    let totals = state.dir.gt_total();
+    let s = (0..state.species.len()).max_by_key(|&a| totals[a]).unwrap();
+    assert!(totals[s] > 0, "the test site has no target area");
+    let truth = patch_truth(state);
+    let p = state.store.patches();
+    let n = state.species.len();
+    let image = (0..state.store.images())
         .max_by_key(|&i| {
             (0..p)
-                .map(|q| site.patch_cover[(i * p + q) * n + s] as u32)
+                .map(|q| truth.cover[(i * p + q) * n + s] as u32)
                 .sum::<u32>()
         })
         .unwrap();
-    (site.species[s].clone(), image)
+    (state.species[s].clone(), image)
 }
 
 /// The patches of `image` most covered by `species`.
 pub fn covered_patches(state: &LabelState, species: &str, image: usize, k: usize) -> Vec<usize> {
-    let site = &state.site;
-    let s = site.species.iter().position(|x| x == species).unwrap();
-    let (p, n) = (site.store.patches(), site.species.len());
+    let s = state.species_index(species).unwrap();
+    let truth = patch_truth(state);
+    let (p, n) = (state.store.patches(), state.species.len());
     let mut qs: Vec<usize> = (0..p).collect();
-    qs.sort_by_key(|&q| std::cmp::Reverse(site.patch_cover[(image * p + q) * n + s]));
+    qs.sort_by_key(|&q| std::cmp::Reverse(truth.cover[(image * p + q) * n + s]));
     qs.truncate(k);
     qs
 }
@@ -239,15 +307,16 @@ fn label_every_route_answers() {
 
     let (st, site) = get_json(addr, "/api/site");
     assert_eq!(st, 200);
-    assert_eq!(site["name"], json!(state.site.name));
+    assert_eq!(site["name"], json!(state.name()));
     assert_eq!(site["rows"], json!(GRID));
     assert_eq!(site["cols"], json!(GRID));
     assert_eq!(site["grid_side"], json!(SIDE));
     assert_eq!(site["size"], json!(SIDE * 14));
-    assert_eq!(site["species"], json!(state.site.species));
+    assert_eq!(site["species"], json!(state.dir.species));
     assert_eq!(site["images"], json!(state.names));
     assert_eq!(site["thumbnail"], json!(true));
-    assert_eq!(site["candidate"], json!(state.site.candidate));
+    assert_eq!(site["candidate"], json!(state.dir.candidate));
+    assert_eq!(site["ground_truth"], json!(true));
     assert_eq!(
         site["gt"][&species].as_array().unwrap().len(),
         GRID * GRID,
@@ -263,6 +332,14 @@ fn label_every_route_answers() {
     let (st, ty, thumb) = http(addr, "GET", "/api/thumbnail", None);
     assert_eq!((st, ty.as_str()), (200, "image/png"));
     assert_eq!(thumb, std::fs::read(dir.join("ortho_thumb.png")).unwrap());
+    let (st, ty, small) = http(addr, "GET", &format!("/api/thumbs/{name}"), None);
+    assert_eq!((st, ty.as_str()), (200, "image/jpeg"));
+    let small = image::load_from_memory(&small).expect("a thumbnail that decodes");
+    let big = image::open(dir.join("images").join(&name)).unwrap();
+    assert_eq!(
+        small.width().max(small.height()),
+        big.width().max(big.height()).min(THUMB_PX)
+    );
 
     let (st, scored) = post_json(
         addr,
@@ -308,7 +385,11 @@ fn label_every_route_answers() {
         std::fs::canonicalize(dir.join("clicks").join(format!("{species}.json"))).unwrap()
     );
     let file: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
-    assert_eq!(file, json!({"image": name, "patches": clicks}));
+    assert_eq!(
+        file,
+        json!({"image": name, "patches": clicks, "sigma": [0.3, 0.1],
+               "file": format!("images/{name}")})
+    );
     let command = saved["command"].as_str().unwrap();
     assert!(
         command.starts_with("reefscout simulate --site ") && command.contains("--exemplars "),
@@ -332,8 +413,10 @@ fn label_site_map_equals_the_simulators_cell_maps() {
     use reefscout::survey::scorer::Thresholds;
     let (_, dir) = shared_site();
     let state = load_state(dir, None);
+    let site = reefscout::experiment::source::load_site(dir).unwrap().site;
     let (species, image) = species_and_image(&state);
     let s = state.species_index(&species).unwrap();
+    assert_eq!(site.species[s], species);
     let engine = reefscout::score::cpu::CpuEngine::default();
     for (k, sigma) in [(3usize, [0.3f32, 0.1]), (5, [0.5, 0.3])] {
         let clicks = covered_patches(&state, &species, image, k);
@@ -353,8 +436,8 @@ fn label_site_map_equals_the_simulators_cell_maps() {
             image,
             patches: clicks,
         });
-        let hard = vec![0u32; state.site.store.images() * 9];
-        let run = run_species(&state.site, s, &hard, &engine, &cfg, &|_| {}).unwrap();
+        let hard = vec![0u32; site.store.images() * 9];
+        let run = run_species(&site, s, &hard, &engine, &cfg, &|_| {}).unwrap();
         let (t, c) = scored.cells.unwrap();
         assert_eq!(t, run.maps.target, "target detections, σ {sigma:?}");
         assert_eq!(c, run.maps.context, "context detections, σ {sigma:?}");
@@ -366,8 +449,93 @@ fn label_site_map_equals_the_simulators_cell_maps() {
     }
 }
 
-/// Clicks saved through the page drive `simulate --exemplars` to the same curves as the
-/// same patches written by hand.
+/// The paths the shown survey command names (`--site`, `--exemplars`, `--out`), which must
+/// all be absolute, so the command runs from any directory.
+pub fn command_paths(command: &str) -> Vec<String> {
+    let words: Vec<&str> = command.split_whitespace().collect();
+    let paths: Vec<String> = words
+        .windows(2)
+        .filter(|w| ["--site", "--exemplars", "--out"].contains(&w[0]))
+        .map(|w| w[1].trim_matches('\'').to_string())
+        .collect();
+    for p in &paths {
+        assert!(Path::new(p).is_absolute(), "{p} in {command}");
+    }
+    paths
+}
+
+/// Runs the command the page shows with the built binary, from `cwd`, with its `--out` (if
+/// any) replaced by `out` and `extra` flags appended; stdin is empty.
+pub fn run_shown(
+    command: &str,
+    cwd: &Path,
+    out: Option<&Path>,
+    extra: &str,
+) -> std::process::Output {
+    command_paths(command);
+    let rest = command
+        .strip_prefix("reefscout ")
+        .unwrap_or_else(|| panic!("not a reefscout command: {command}"));
+    let rest = match out {
+        Some(o) => format!(
+            "{} --out '{}'",
+            rest.split(" --out ").next().unwrap(),
+            o.display()
+        ),
+        None => rest.to_string(),
+    };
+    std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("\"$0\" {rest} {extra}"))
+        .arg(env!("CARGO_BIN_EXE_reefscout"))
+        .current_dir(cwd)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap()
+}
+
+/// Every file under `dir` with its size and modification time, for "nothing was written".
+pub fn tree(dir: &Path) -> std::collections::BTreeMap<PathBuf, (u64, std::time::SystemTime)> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let e = e.unwrap();
+            let meta = e.metadata().unwrap();
+            let rel = e.path().strip_prefix(dir).unwrap().to_path_buf();
+            if meta.is_dir() {
+                stack.push(e.path());
+            }
+            out.insert(rel, (meta.len(), meta.modified().unwrap()));
+        }
+    }
+    out
+}
+
+/// Asserts that the page left `dir` as `before` but for what it wrote under `clicks/`.
+pub fn only_clicks_written(
+    dir: &Path,
+    before: &std::collections::BTreeMap<PathBuf, (u64, std::time::SystemTime)>,
+) {
+    let after = tree(dir);
+    let changed: Vec<&PathBuf> = after
+        .iter()
+        .filter(|(p, v)| before.get(*p) != Some(v))
+        .map(|(p, _)| p)
+        .filter(|p| !p.starts_with("clicks"))
+        .collect();
+    assert!(
+        changed.is_empty(),
+        "the page wrote {changed:?} into the site"
+    );
+    let gone: Vec<&PathBuf> = before.keys().filter(|p| !after.contains_key(*p)).collect();
+    assert!(gone.is_empty(), "the page removed {gone:?}");
+}
+
+/// Clicks saved through the page record the thresholds of the moment and the image's file;
+/// `simulate --exemplars` reads them to the same curves as the same patches written by hand,
+/// at its own `--sigma` (the stored σ never overrides it); and the command the page shows,
+/// with the σ of the moment, runs from another directory.
 #[test]
 fn label_saved_clicks_give_the_same_curves_as_by_hand() {
     let tmp = tempdir();
@@ -377,13 +545,33 @@ fn label_saved_clicks_give_the_same_curves_as_by_hand() {
     let clicks = covered_patches(&state, &species, image, 4);
     let name = state.names[image].clone();
     let server = start(state);
+    let sigma = [0.45f32, 0.2];
     let (st, saved) = post_json(
         server.addr(),
         "/api/clicks",
-        &json!({"species": species, "image": name, "patches": clicks}),
+        &json!({"species": species, "image": name, "patches": clicks, "sigma": sigma}),
     );
     assert_eq!(st, 200, "{saved}");
+    let command = saved["command"].as_str().unwrap().to_string();
+    assert!(command.contains(" --sigma 0.45,0.2 "), "{command}");
+    assert_eq!(command_paths(&command).len(), 3, "{command}");
+    // The command follows the thresholds of the moment.
+    let (st, later) = post_json(
+        server.addr(),
+        "/api/command",
+        &json!({"species": species, "sigma": [0.6, 0.05]}),
+    );
+    assert_eq!(st, 200, "{later}");
+    let later = later["command"].as_str().unwrap();
+    assert!(later.contains(" --sigma 0.6,0.05 "), "{later}");
+    assert_eq!(later.replace("0.6,0.05", "0.45,0.2"), command);
     server.stop().unwrap();
+
+    let saved_path = saved["path"].as_str().unwrap().to_string();
+    let file: Value = serde_json::from_slice(&std::fs::read(&saved_path).unwrap()).unwrap();
+    assert_eq!(file["sigma"], json!(sigma));
+    assert_eq!(file["file"], json!(format!("images/{name}")));
+    assert_eq!(file["image"], json!(name));
     let by_hand = tmp.path().join("by-hand.json");
     std::fs::write(
         &by_hand,
@@ -397,9 +585,23 @@ fn label_saved_clicks_give_the_same_curves_as_by_hand() {
         ),
     )
     .unwrap();
-    let curves = |exemplars: &str, out: &str| {
+    const FLAGS: [&str; 6] = [
+        "--policies",
+        "target+ec:fixed,ec:running",
+        "--trials",
+        "3",
+        "--backend",
+        "cpu",
+    ];
+    let read = |out: &Path| {
+        let summary: Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        let got = &summary["runs"][0]["clicks"];
+        (std::fs::read(out.join("curves.csv")).unwrap(), got.clone())
+    };
+    let curves = |exemplars: &str, sigma: Option<&str>, out: &str| {
         let out = tmp.path().join(out);
-        let o = reefscout(&[
+        let mut args = vec![
             "simulate",
             "--site",
             dir.to_str().unwrap(),
@@ -407,30 +609,239 @@ fn label_saved_clicks_give_the_same_curves_as_by_hand() {
             &species,
             "--exemplars",
             exemplars,
-            "--policies",
-            "target+ec:fixed,ec:running",
-            "--trials",
-            "3",
-            "--backend",
-            "cpu",
             "--out",
             out.to_str().unwrap(),
-        ]);
+        ];
+        args.extend(FLAGS);
+        if let Some(s) = sigma {
+            args.extend(["--sigma", s]);
+        }
+        let o = reefscout(&args);
         assert!(
             o.status.success(),
             "simulate: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let summary: Value =
-            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-        let got = &summary["runs"][0]["clicks"];
-        (std::fs::read(out.join("curves.csv")).unwrap(), got.clone())
+        read(&out)
     };
-    let (a, clicks_a) = curves(saved["path"].as_str().unwrap(), "saved");
-    let (b, clicks_b) = curves(by_hand.to_str().unwrap(), "by-hand");
+    let (a, clicks_a) = curves(&saved_path, None, "saved");
+    let (b, clicks_b) = curves(by_hand.to_str().unwrap(), None, "by-hand");
     assert_eq!(clicks_a, clicks_b);
     assert!(a == b, "the saved clicks gave other curves than by hand");
     assert!(a.len() > 200, "curves.csv is too short");
+    let (c, _) = curves(by_hand.to_str().unwrap(), Some("0.45,0.2"), "by-hand-sigma");
+    assert!(
+        c != a,
+        "σ 0.45,0.2 gives the default's curves: the test cannot tell"
+    );
+    // The shown command, from another directory, runs at the σ it shows.
+    let elsewhere = tmp.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let shown_out = tmp.path().join("shown");
+    let o = run_shown(&command, &elsewhere, Some(&shown_out), &FLAGS.join(" "));
+    assert!(
+        o.status.success(),
+        "{command}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        read(&shown_out).0 == c,
+        "the shown command gave other curves"
+    );
+
+    // An experiment's [site.clicks] reads the page's file too.
+    let exp = tmp.path().join("exp.toml");
+    std::fs::write(
+        &exp,
+        format!(
+            "name = \"page\"\ntrials = 2\nbackend = \"cpu\"\npolicies = [\"target+ec:fixed\"]\n\n\
+             [[site]]\nname = \"s\"\ndir = {:?}\nspecies = [{species:?}]\n[site.clicks]\n\
+             {species} = [{saved_path:?}]\n",
+            dir.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out = tmp.path().join("evaluated");
+    let o = reefscout(&[
+        "evaluate",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "evaluate: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The clicks reader takes the page's `sigma` and `file` as information, checks their shape,
+/// and reads the same clicks as without them.
+#[test]
+fn label_clicks_readers_accept_sigma_and_file() {
+    use reefscout::experiment::clicks::parse_clicks;
+    let images = ["a.tif", "b.tif"];
+    let parse = |text: &str| {
+        parse_clicks(
+            Path::new("c.json"),
+            text,
+            &images,
+            Path::new("cameras.csv"),
+            126,
+            14,
+            |_| Ok((126, 126)),
+        )
+    };
+    let plain = parse(r#"{"image": "b.tif", "patches": [3, 4]}"#).unwrap();
+    let full = parse(
+        r#"{"image": "b.tif", "patches": [3, 4], "sigma": [0.45, 0.2], "file": "images/b.tif"}"#,
+    )
+    .unwrap();
+    assert_eq!(plain, full);
+    for (bad, field) in [
+        (
+            r#"{"image": "b.tif", "patches": [3], "sigma": [0.3]}"#,
+            "sigma",
+        ),
+        (
+            r#"{"image": "b.tif", "patches": [3], "sigma": "0.3,0.1"}"#,
+            "sigma",
+        ),
+        (r#"{"image": "b.tif", "patches": [3], "file": 7}"#, "file"),
+        (
+            r#"{"image": "b.tif", "patches": [3], "colour": 7}"#,
+            "colour",
+        ),
+    ] {
+        let e = parse(bad).unwrap_err().to_string();
+        assert!(e.contains("c.json") && !e.contains('\n'), "{e}");
+        assert!(e.contains(field) || field != "colour", "{e}");
+    }
+}
+
+/// A new survey: TIFF imagery and no ground truth. The page opens it with one target, sends
+/// every image as PNG (pixel for pixel the TIFF, by GDAL), thumbnails as small JPEGs, has no
+/// ground truth to show, scores and saves, the vehicle's `online` reads the saved clicks,
+/// and nothing but `clicks/` is written into the site.
+#[test]
+fn label_a_new_survey_without_ground_truth_and_with_tiff_images() {
+    let tmp = tempdir();
+    let dir = make_site_as(tmp.path(), Variant::NEW_SURVEY);
+    let before = tree(&dir);
+    let e = LabelState::load(LabelConfig {
+        species: Some("../x".into()),
+        ..LabelConfig::new(&dir)
+    })
+    .err()
+    .expect("a species that cannot name a file")
+    .to_string();
+    assert!(e.contains("--species") && !e.contains('\n'), "{e}");
+    let named = load_state(&dir, Some("acropora"));
+    assert_eq!(named.species, ["acropora"]);
+    let state = load_state(&dir, None);
+    assert_eq!(state.species, [LabelConfig::DEFAULT_TARGET]);
+    assert!(state.truth.is_none());
+    let server = start(state.clone());
+    let addr = server.addr();
+    let (st, site) = get_json(addr, "/api/site");
+    assert_eq!(st, 200);
+    assert_eq!(site["ground_truth"], json!(false));
+    assert!(site["gt"].is_null(), "{}", site["gt"]);
+    assert_eq!(site["species"], json!(["target"]));
+    assert_eq!(site["species_default"], json!("target"));
+
+    let name = state.names[GRID + 1].clone();
+    assert!(name.ends_with(".tif"));
+    let (st, ty, png) = http(addr, "GET", &format!("/api/images/{name}"), None);
+    assert_eq!((st, ty.as_str()), (200, "image/png"));
+    let served = tmp.path().join("served.png");
+    std::fs::write(&served, &png).unwrap();
+    let (st, ty, ortho) = http(addr, "GET", "/api/thumbnail", None);
+    assert_eq!((st, ty.as_str()), (200, "image/png"));
+    let served_ortho = tmp.path().join("served-ortho.png");
+    std::fs::write(&served_ortho, &ortho).unwrap();
+    let gdal = std::process::Command::new("/usr/bin/python3")
+        .arg("-c")
+        .arg(
+            "import sys\nfrom osgeo import gdal\nimport numpy as np\n\
+             for a, b in zip(sys.argv[1::2], sys.argv[2::2]):\n\
+             \x20   x = gdal.Open(a).ReadAsArray(); y = gdal.Open(b).ReadAsArray()\n\
+             \x20   assert gdal.Open(a).GetDriver().ShortName == 'PNG', a\n\
+             \x20   assert gdal.Open(b).GetDriver().ShortName == 'GTiff', b\n\
+             \x20   assert x.shape == y.shape and np.array_equal(x, y), (a, x.shape, y.shape)\n\
+             print('same')",
+        )
+        .arg(&served)
+        .arg(dir.join("images").join(&name))
+        .arg(&served_ortho)
+        .arg(dir.join("ortho_thumb.tif"))
+        .output()
+        .expect("python3 with GDAL (tools/setup.sh installs python3-gdal)");
+    assert!(
+        gdal.status.success() && String::from_utf8_lossy(&gdal.stdout).contains("same"),
+        "GDAL: {}",
+        String::from_utf8_lossy(&gdal.stderr)
+    );
+    let (st, ty, small) = http(addr, "GET", &format!("/api/thumbs/{name}"), None);
+    assert_eq!((st, ty.as_str()), (200, "image/jpeg"));
+    let small = image::load_from_memory(&small).unwrap();
+    assert!(small.width() <= THUMB_PX && small.width() > 0);
+    let (st, _, again) = http(addr, "GET", &format!("/api/thumbs/{name}"), None);
+    assert_eq!(st, 200);
+    assert_eq!(image::load_from_memory(&again).unwrap(), small);
+
+    let clicks = [SIDE + 1, 2 * SIDE + 4, 5 * SIDE + 5];
+    let (st, scored) = post_json(
+        addr,
+        "/api/score",
+        &json!({"image": name, "patches": clicks, "sigma": [0.3, 0.1]}),
+    );
+    assert_eq!(st, 200, "{scored}");
+    assert_eq!(scored["classes"][clicks[0]], json!(1));
+    assert_eq!(
+        scored["cells"]["target"].as_array().unwrap().len(),
+        GRID * GRID
+    );
+    let (st, v) = post_json(
+        addr,
+        "/api/score",
+        &json!({"image": name, "patches": clicks, "species": "acropora"}),
+    );
+    assert_eq!((st, v["field"].as_str()), (400, Some("species")), "{v}");
+    let (st, saved) = post_json(
+        addr,
+        "/api/clicks",
+        &json!({"species": "target", "image": name, "patches": clicks, "sigma": [0.4, 0.2]}),
+    );
+    assert_eq!(st, 200, "{saved}");
+    server.stop().unwrap();
+    let path = PathBuf::from(saved["path"].as_str().unwrap());
+    assert_eq!(
+        path,
+        std::path::absolute(dir.join("clicks/target.json")).unwrap()
+    );
+    let file: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(
+        file,
+        json!({"image": name, "patches": clicks, "sigma": [0.4, 0.2],
+               "file": format!("images/{name}")})
+    );
+    let command = saved["command"].as_str().unwrap();
+    assert!(
+        command.starts_with("reefscout online --site ")
+            && command.contains(" --sigma 0.4,0.2")
+            && !command.contains("--out"),
+        "{command}"
+    );
+    assert_eq!(command_paths(command).len(), 2);
+    let o = run_shown(command, tmp.path(), None, "--backend cpu");
+    assert!(
+        o.status.success(),
+        "{command}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("start at"));
+    only_clicks_written(&dir, &before);
 }
 
 #[test]
@@ -480,7 +891,7 @@ fn label_bad_requests_are_400s_naming_the_field() {
     let (_, dir) = shared_site();
     let state = load_state(dir, None);
     let name = state.names[0].clone();
-    let species = state.site.species[0].clone();
+    let species = state.species[0].clone();
     let server = start(state);
     let addr = server.addr();
     let raw = |route: &str, body: &str| {

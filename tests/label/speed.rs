@@ -145,7 +145,7 @@ fn label_speed_on_a_30x30_site_at_d768() {
 
     // The same scoring through `reefscout score`: the clicked image against the clicks, and
     // every image against the clicks and the Fixed sample.
-    let store = &state.site.store;
+    let store = &state.store;
     let rows = |image: usize, qs: &[usize]| -> Vec<f32> {
         qs.iter()
             .flat_map(|&q| store.patch(image, q).to_vec())
