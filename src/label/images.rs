@@ -209,9 +209,14 @@ fn png(path: &Path, img: &DynamicImage) -> Result<Served> {
     })
 }
 
-/// `img` downsampled to at most [`THUMB_PX`] on its longer side, as JPEG.
+/// `img` downsampled to at most [`THUMB_PX`] on its longer side (a smaller one kept at its
+/// size), as JPEG.
 fn thumbnail(path: &Path, img: &DynamicImage) -> Result<Served> {
-    let small = img.thumbnail(THUMB_PX, THUMB_PX).to_rgb8();
+    let small = if img.width().max(img.height()) > THUMB_PX {
+        img.thumbnail(THUMB_PX, THUMB_PX).to_rgb8()
+    } else {
+        img.to_rgb8()
+    };
     let mut out = Vec::new();
     let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, THUMB_QUALITY);
     small
@@ -232,6 +237,50 @@ mod tests {
             bytes: Bytes::from(vec![0u8; n]),
             mime: "image/png",
         }
+    }
+
+    fn encoded(img: &DynamicImage, format: ImageFormat) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, format).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn thumbnails_are_downsampled_never_enlarged() {
+        let p = Path::new("a.tif");
+        let big = DynamicImage::ImageRgb8(image::RgbImage::from_fn(640, 480, |x, y| {
+            image::Rgb([x as u8, y as u8, 7])
+        }));
+        let t = image::load_from_memory(&thumbnail(p, &big).unwrap().bytes).unwrap();
+        assert_eq!((t.width(), t.height()), (THUMB_PX, THUMB_PX * 3 / 4));
+        let small = big.crop_imm(0, 0, 100, 60);
+        let t = image::load_from_memory(&thumbnail(p, &small).unwrap().bytes).unwrap();
+        assert_eq!((t.width(), t.height()), (100, 60));
+    }
+
+    #[test]
+    fn jpeg_and_png_go_as_they_are_and_tiff_as_png() {
+        let p = Path::new("a.tif");
+        let img = DynamicImage::ImageRgb8(image::RgbImage::from_fn(40, 30, |x, y| {
+            image::Rgb([x as u8 * 5, y as u8 * 7, 200])
+        }));
+        for (format, mime) in [
+            (ImageFormat::Jpeg, "image/jpeg"),
+            (ImageFormat::Png, "image/png"),
+        ] {
+            let bytes = encoded(&img, format);
+            let (s, transcoded) = browser_form(p, bytes.clone()).unwrap();
+            assert_eq!((s.mime, transcoded), (mime, false));
+            assert_eq!(&s.bytes[..], &bytes[..]);
+        }
+        let (s, transcoded) = browser_form(p, encoded(&img, ImageFormat::Tiff)).unwrap();
+        assert_eq!((s.mime, transcoded), ("image/png", true));
+        let back = image::load_from_memory_with_format(&s.bytes, ImageFormat::Png).unwrap();
+        assert_eq!(back.to_rgb8(), img.to_rgb8());
+        let e = browser_form(p, b"II*\0 not a tiff".to_vec())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.tif"), "{e}");
     }
 
     #[test]

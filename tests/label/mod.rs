@@ -1,11 +1,14 @@
-//! `reefscout label`: the HTTP API on an ephemeral port (every route, the saved clicks read
-//! back by `simulate --exemplars`, traversal, body cap, 400s naming the field, loopback by
-//! default, Ctrl-C), the site map against the simulator's own per-cell maps, and the page in
-//! headless Chromium ([`browser`]).
+//! `reefscout label`: the HTTP API on an ephemeral port (every route, the saved clicks with
+//! their σ and file read back by `simulate --exemplars`, `online` and `[site.clicks]`, the
+//! shown command run as shown, traversal, body cap, 400s naming the field, loopback by
+//! default, Ctrl-C), a new survey (TIFF images checked against GDAL, no ground truth, nothing
+//! written but `clicks/`), the site map against the simulator's own per-cell maps, and the
+//! page in headless Chromium ([`browser`]) and Firefox ([`firefox`]).
 //!
 //! The site is a small rendered sparse site (6×6 cells, 126-px images, so 9×9 patches) whose
 //! store holds the synthetic reef's embeddings of the same layout at d = 32, written with the
-//! store writer: no ONNX Runtime is needed.
+//! store writer: no ONNX Runtime is needed. [`Variant::NEW_SURVEY`] converts its images and
+//! thumbnail to TIFF and drops its `[ground_truth]` and label raster.
 
 mod browser;
 mod firefox;
@@ -569,7 +572,7 @@ fn label_saved_clicks_give_the_same_curves_as_by_hand() {
 
     let saved_path = saved["path"].as_str().unwrap().to_string();
     let file: Value = serde_json::from_slice(&std::fs::read(&saved_path).unwrap()).unwrap();
-    assert_eq!(file["sigma"], json!(sigma));
+    assert_eq!(file["sigma"], json!([0.45, 0.2]));
     assert_eq!(file["file"], json!(format!("images/{name}")));
     assert_eq!(file["image"], json!(name));
     let by_hand = tmp.path().join("by-hand.json");
