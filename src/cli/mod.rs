@@ -8,6 +8,7 @@ pub mod bench;
 pub mod demo;
 pub mod embed;
 pub mod evaluate;
+pub mod import;
 #[cfg(feature = "label")]
 pub mod label;
 pub mod online;
@@ -40,6 +41,8 @@ pub enum Command {
     Store(store::StoreArgs),
     /// Work with site directories (site.toml, cameras.csv, labels, images).
     Site(site::SiteArgs),
+    /// Build a site directory from a real survey's files, or clicks files from annotations.
+    Import(import::ImportArgs),
     /// Replay every policy over a site directory and its embedding store.
     Simulate(simulate::SimulateArgs),
     /// The vehicle side: drive one survey from JSON lines on stdin.
@@ -70,6 +73,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Embed(args) => embed::run(&args),
         Command::Store(args) => store::run(&args),
         Command::Site(args) => site::run(&args),
+        Command::Import(args) => import::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Online(args) => online::run(&args),
         Command::Score(args) => score::run(&args),

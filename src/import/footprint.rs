@@ -130,9 +130,12 @@ pub fn footprint(
         let p = centre + ray * t;
         corners[i] = DVec2::new(p.x, p.y);
     }
+    // The shoelace sum about the ground point: map coordinates (UTM northings of 10⁷ m)
+    // would cancel away the area's digits.
     let mut twice_area = 0.0;
+    let o = DVec2::new(ground.x, ground.y);
     for i in 0..4 {
-        twice_area += corners[i].perp_dot(corners[(i + 1) % 4]);
+        twice_area += (corners[i] - o).perp_dot(corners[(i + 1) % 4] - o);
     }
     Ok(Footprint {
         ground,
@@ -192,6 +195,16 @@ mod tests {
             f.corners
         );
         assert!((f.range_m - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_side_keeps_its_digits_at_utm_coordinates() {
+        let c = DVec3::new(500_002.5, 8_199_997.5, -10.0);
+        for h in [0.0, 67.25, 247.25, 307.25] {
+            let f =
+                footprint("a", c, &looking_down(h, 0.0), &k(), Seafloor::Altitude(2.0)).unwrap();
+            assert!((f.side_m - 2.4).abs() < 1e-9, "{h}: {}", f.side_m);
+        }
     }
 
     #[test]

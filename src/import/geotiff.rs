@@ -374,9 +374,38 @@ impl GeoTiff {
         )
     }
 
+    /// The row stride, in pixels, of a decoded chunk: a tile's full width (also for the
+    /// partial tiles at the right edge), a strip's data width.
+    fn stride(&self, index: u32) -> u32 {
+        if self.info.tiled {
+            self.info.chunk.0
+        } else {
+            self.decoder.chunk_data_dimensions(index).0
+        }
+    }
+
+    /// Decodes a chunk: its row stride ([`Self::stride`]), its rows, its samples.
     fn decode(&mut self, index: u32) -> Result<(u32, u32, DecodingResult)> {
         let (w, h) = self.decoder.chunk_data_dimensions(index);
-        let data = self.decoder.read_chunk(index).map_err(|e| {
+        let stride = self.stride(index);
+        // A partial tile is read whole-width: the tiff crate's row-by-row read of one stops
+        // short on LZW tiles whose codes expand far (flat areas, a mosaic's nodata border),
+        // with "no lzw end code found".
+        let read = if stride == w {
+            self.decoder.read_chunk(index)
+        } else {
+            let bits = self
+                .decoder
+                .colortype()
+                .map(|c| c.bit_depth() as usize)
+                .unwrap_or(8);
+            let row_bytes = stride as usize * self.info.bands as usize * bits.div_ceil(8);
+            let mut data = DecodingResult::U8(Vec::new());
+            self.decoder
+                .read_chunk_to_buffer(&mut data, index, row_bytes)
+                .map(|()| data)
+        };
+        let data = read.map_err(|e| {
             let hint = if self.info.tiled {
                 String::new()
             } else {
@@ -390,7 +419,7 @@ impl GeoTiff {
                 ),
             )
         })?;
-        let want = w as usize * h as usize * self.info.bands as usize;
+        let want = stride as usize * h as usize * self.info.bands as usize;
         if result_len(&data) < want {
             return Err(Error::format(
                 &self.path,
@@ -405,7 +434,7 @@ impl GeoTiff {
             ycbcr_to_rgb(&mut data, self.info.bands as usize)
                 .map_err(|why| Error::format(&self.path, format!("chunk {index}: {why}")))?;
         }
-        Ok((w, h, data))
+        Ok((stride, h, data))
     }
 
     /// A downsampled overview whose longer side is at most `max_side` (1 to
@@ -511,7 +540,7 @@ impl GeoTiff {
             }
         }
         let (x0, y0) = self.chunk_origin(index);
-        let (cw, _) = self.decoder.chunk_data_dimensions(index);
+        let cw = self.stride(index);
         let data = &self.cache.last().expect("pushed above").1;
         let i =
             (((row - y0) * cw + (col - x0)) as usize) * self.info.bands as usize + band as usize;

@@ -46,12 +46,21 @@ pub enum Angles {
 }
 
 impl Angles {
+    pub const ALL: [Angles; 2] = [Angles::Ypr, Angles::Opk];
+
     /// `ypr` or `opk`, as `--angles` takes them.
     pub fn parse(s: &str) -> Result<Angles> {
         match s {
             "ypr" => Ok(Angles::Ypr),
             "opk" => Ok(Angles::Opk),
             _ => Err(Error::config("--angles", s, "want ypr or opk")),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Angles::Ypr => "ypr",
+            Angles::Opk => "opk",
         }
     }
 
@@ -82,6 +91,11 @@ impl Angles {
         }
     }
 }
+
+crate::util::choice::named_choice!(Angles, {
+    Angles::Ypr => "yaw, pitch, roll",
+    Angles::Opk => "omega, phi, kappa",
+});
 
 /// One camera of the export.
 #[derive(Debug, Clone, PartialEq)]

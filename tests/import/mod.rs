@@ -4,16 +4,18 @@ mod crs;
 mod gdal;
 mod geotiff;
 mod metashape;
+mod site;
 mod taglab;
 
-/// `import` is a layer above `site` and `util`: it may use those, `error` and itself, and
-/// nothing of the stages downstream (ARCHITECTURE.md's code map).
+/// `import` is a layer above `site`, `embed` and `util`: it may use those, `error` and
+/// itself, and nothing of the stages downstream (ARCHITECTURE.md's code map).
 #[test]
-fn import_uses_only_site_util_and_error() {
+fn import_uses_only_site_embed_util_and_error() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/import");
     let allowed = [
         "crate::import",
         "crate::site",
+        "crate::embed",
         "crate::util",
         "crate::error",
         "crate::Error",
