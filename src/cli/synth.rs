@@ -1,9 +1,11 @@
 //! `reefscout synth`: renders the embedded synthetic reef as a site directory of imagery
-//! (orthomosaic, labels, one JPEG per cell, cameras.csv, site.toml) for the real pipeline.
+//! (orthomosaic, labels, one JPEG per cell, cameras.csv, site.toml) for the real pipeline,
+//! and, with `--export`, the survey files a real survey would bring (`metashape/`).
 
 use super::args::choice;
+use crate::import::export::{render_and_export, Export, ExportSpec};
 use crate::sim::SimConfig;
-use crate::site::render::{render_site, RenderSpec};
+use crate::site::render::{render_site, Headings, RenderSpec};
 use crate::site::synthetic::{SiteKind, SyntheticSpec};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -41,6 +43,14 @@ pub struct SynthArgs {
     /// Longest side of ortho_thumb.png in pixels.
     #[arg(long, default_value_t = RenderSpec::DEFAULT_THUMB_PX)]
     pub thumb_px: usize,
+    /// Which way the images face: north-up, or each turned by its own heading (then
+    /// cameras.csv has a heading_deg column).
+    #[arg(long, value_parser = choice::<Headings>(), default_value_t = Headings::default())]
+    pub headings: Headings,
+    /// Also write the site as a survey's files, into SITE/metashape/: camera XML,
+    /// orthomosaic and DEM GeoTIFFs, TagLab project, colour label map, CoralNet points.
+    #[arg(long, value_parser = choice::<Export>())]
+    pub export: Option<Export>,
 }
 
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
@@ -54,6 +64,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         jitter_m: args.jitter_cm / 100.0,
         jpeg_quality: args.quality,
         thumb_px: args.thumb_px,
+        headings: args.headings,
     };
     let start = Instant::now();
     let canvas = spec.canvas_bytes().map_err(|e| name_flag(e, args))?;
@@ -68,7 +79,15 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         "the orthomosaic and its label raster",
         canvas,
     )?;
-    let r = render_site(&spec, &args.out).map_err(|e| name_flag(e, args))?;
+    let named = |e| name_flag(e, args);
+    let (r, exported) = match args.export {
+        None => (render_site(&spec, &args.out).map_err(named)?, None),
+        Some(Export::Metashape) => {
+            let (r, x) =
+                render_and_export(&spec, &ExportSpec::default(), &args.out).map_err(named)?;
+            (r, Some(x))
+        }
+    };
     println!(
         "rendered site {} into {}: {} images of {} px, orthomosaic {} px ({:.1} px/m), {} colonies, in {:.1} s",
         args.site.name(),
@@ -86,6 +105,20 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         .map(|(name, s)| format!("{name} {s:.1} s"))
         .collect();
     println!("  ({})", phases.join(", "));
+    if let Some(x) = exported {
+        for n in &x.notices {
+            eprintln!("{n}");
+        }
+        println!(
+            "exported the survey into {}: {} ({} cameras, {} TagLab regions, {} CoralNet points in {} images)",
+            x.dir.display(),
+            x.files.join(", "),
+            x.cameras,
+            x.regions,
+            x.points,
+            x.annotated_images
+        );
+    }
     Ok(())
 }
 

@@ -8,6 +8,7 @@
 
 pub mod coralnet;
 pub mod crs;
+pub mod export;
 pub mod footprint;
 pub mod geotiff;
 pub mod metashape;

@@ -11,7 +11,7 @@ use reefscout::score::bench::{DEFAULT_BACKENDS, DEFAULT_REPS};
 use reefscout::score::interop::DEFAULT_CLASSES;
 use reefscout::score::ScoreParams;
 use reefscout::sim::SimConfig;
-use reefscout::site::render::RenderSpec;
+use reefscout::site::render::{Headings, RenderSpec};
 use reefscout::site::synthetic::{SiteKind, SyntheticSpec, VIT_S_DIM};
 use reefscout::store::provenance::Inference;
 use reefscout::survey::context::ContextParams;
@@ -101,6 +101,11 @@ fn library_defaults() -> BTreeMap<(String, String), String> {
             "synth",
             "--thumb-px",
             RenderSpec::DEFAULT_THUMB_PX.to_string(),
+        ),
+        (
+            "synth",
+            "--headings",
+            Headings::default().name().to_string(),
         ),
         ("embed", "--batch", EmbedConfig::DEFAULT_BATCH.to_string()),
         ("embed", "--size", EmbedConfig::DEFAULT_SIZE.to_string()),

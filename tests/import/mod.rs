@@ -1,6 +1,7 @@
 //! The importer's readers against real files and GDAL's own tools.
 
 mod crs;
+mod export;
 mod gdal;
 mod geotiff;
 mod metashape;

@@ -73,9 +73,13 @@ pub(super) fn write_rasters(
 
 pub(super) fn site_toml(spec: &RenderSpec) -> String {
     let mut t = String::new();
+    let turned = match spec.headings {
+        super::Headings::NorthUp => String::new(),
+        h => format!(" --headings {}", h.name()),
+    };
     let _ = writeln!(
         t,
-        "# Rendered by `reefscout synth --site {} --seed {}`.",
+        "# Rendered by `reefscout synth --site {} --seed {}{turned}`.",
         spec.kind.name(),
         spec.seed
     );

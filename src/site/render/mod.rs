@@ -12,6 +12,14 @@
 //! pixel grid and written truthfully to `cameras.csv`); its image is cut from the
 //! orthomosaic and given an exposure, white balance, depth cast, vignette and sensor noise
 //! of its own. Same spec, same bytes.
+//!
+//! With [`Headings::Varied`] each camera also gets a heading, and its image is the
+//! orthomosaic sampled (bilinearly) on the square of the same footprint turned by it: the
+//! image's top edge points along the heading, a bearing clockwise from the site's +y
+//! (north). The canvas margin then grows to the square's half diagonal; the smooth fields
+//! stay on the same lattice points, so the reef is the one the north-up render draws.
+//! [`render_site_with`] hands what it drew ([`Surface`]) to a caller that writes more files
+//! into the site (the survey exports of [`crate::import`]) before `site.toml`.
 
 mod camera;
 mod colonies;
@@ -22,7 +30,7 @@ mod textures;
 use super::synthetic::{Colony, GroundPlan, Habitat, SiteKind, SyntheticSpec, HABITAT_COUNT};
 use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
-use camera::{cameras_csv, place_cameras, write_images};
+use camera::{cameras_csv, place_cameras, write_images, Shot};
 use colonies::{colony_at, Hit, COLONY_REACH, SHADOW};
 use files::{site_toml, write_rasters};
 use noise::{lerp, mix64, scale, to_u8};
@@ -37,6 +45,31 @@ pub const SPECIES_LABELS: [u8; 3] = [1, 2, 3];
 pub fn habitat_label(h: Habitat) -> u8 {
     10 + h as u8
 }
+
+/// Which way the cameras' images face.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Headings {
+    /// Every image's top edge points north (`cameras.csv` has no heading column).
+    #[default]
+    NorthUp,
+    /// Each image has its own heading, uniform in [0, 360), from its own seeded stream.
+    Varied,
+}
+
+impl Headings {
+    pub const ALL: [Headings; 2] = [Headings::NorthUp, Headings::Varied];
+    pub fn name(self) -> &'static str {
+        match self {
+            Headings::NorthUp => "north-up",
+            Headings::Varied => "varied",
+        }
+    }
+}
+
+crate::util::choice::named_choice!(Headings, {
+    Headings::NorthUp => "every image's top edge points north",
+    Headings::Varied => "each image turned by its own heading, written to cameras.csv",
+});
 
 /// What to render. Defaults give the paper's geometry at DINOv2's input size.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,6 +92,8 @@ pub struct RenderSpec {
     pub jpeg_quality: u8,
     /// Longest side of `ortho_thumb.png` (default [`RenderSpec::DEFAULT_THUMB_PX`]).
     pub thumb_px: usize,
+    /// Which way the images face (default north-up).
+    pub headings: Headings,
 }
 
 impl RenderSpec {
@@ -83,6 +118,7 @@ impl RenderSpec {
             jitter_m: Self::DEFAULT_JITTER_CM / 100.0,
             jpeg_quality: Self::DEFAULT_JPEG_QUALITY,
             thumb_px: Self::DEFAULT_THUMB_PX,
+            headings: Headings::default(),
         }
     }
 
@@ -91,20 +127,29 @@ impl RenderSpec {
     /// the settings are checked first.
     pub fn canvas_bytes(&self) -> Result<u128> {
         self.validate()?;
-        let (n, margin) = self.extent_px();
+        let (n, margin, _) = self.extent_px();
         let side = n + 2.0 * margin;
         Ok((side * side * 4.0).min(u128::MAX as f64) as u128)
     }
 
-    /// The grid's extent `n` and the canvas margin, in pixels, as [`Geometry`] lays them
-    /// out; in f64, so that the estimate of settings too large to render cannot overflow.
-    fn extent_px(&self) -> (f64, f64) {
+    /// The grid's extent `n`, the canvas margin and the north-up margin, in pixels, as
+    /// [`Geometry`] lays them out; in f64, so that the estimate of settings too large to
+    /// render cannot overflow. A turned image reaches its half diagonal from its centre,
+    /// and one pixel more for the bilinear sampling.
+    fn extent_px(&self) -> (f64, f64, f64) {
         let cell_m = self.site_m / self.grid as f64;
         let nominal_ppm = self.image_px as f64 / (cell_m * self.footprint_cells as f64);
         let n = (self.site_m * nominal_ppm).round().max(self.grid as f64);
         let ppm = n / self.site_m;
-        let margin = (self.image_px / 2) as f64 + (self.jitter_m * ppm).ceil() + 2.0;
-        (n, margin)
+        let reach = |half: f64| half + (self.jitter_m * ppm).ceil() + 2.0;
+        let north_up = reach((self.image_px / 2) as f64);
+        let margin = match self.headings {
+            Headings::NorthUp => north_up,
+            Headings::Varied => {
+                reach((self.image_px as f64 * std::f64::consts::FRAC_1_SQRT_2).ceil() + 1.0)
+            }
+        };
+        (n, margin, north_up)
     }
 
     fn validate(&self) -> Result<()> {
@@ -180,11 +225,13 @@ pub struct Rendered {
 }
 
 /// The pixel geometry of a render: the grid extent is `n` px at `ppm` px/m, inside a canvas
-/// with a margin of `margin` px on every side.
+/// with a margin of `margin` px on every side (`north_up_margin` where the images are not
+/// turned, which anchors the lattice of smooth fields).
 pub(super) struct Geometry {
     pub(super) n: usize,
     pub(super) ppm: f64,
     pub(super) margin: usize,
+    pub(super) north_up_margin: usize,
     pub(super) side: usize,
 }
 
@@ -192,12 +239,13 @@ impl Geometry {
     /// Both extents are whole numbers of pixels, so the casts are exact for any canvas
     /// that fits in memory.
     fn new(spec: &RenderSpec) -> Geometry {
-        let (n, margin) = spec.extent_px();
+        let (n, margin, north_up) = spec.extent_px();
         let (n, margin) = (n as usize, margin as usize);
         Geometry {
             n,
             ppm: n as f64 / spec.site_m,
             margin,
+            north_up_margin: north_up as usize,
             side: n + 2 * margin,
         }
     }
@@ -209,6 +257,74 @@ impl Geometry {
 
 /// Renders the site directory into `out` (created if missing; files are overwritten).
 pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
+    render_site_with(spec, out, None)
+}
+
+/// A camera of a render, as `cameras.csv` gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// The image's file name in `images/`.
+    pub image: String,
+    /// The image centre in site metres (origin at the grid's south-west corner, y north).
+    pub x: f64,
+    pub y: f64,
+    /// Side of the image's square footprint in metres.
+    pub footprint_m: f64,
+    /// Bearing of the image's top edge, clockwise from +y, in [0, 360); 0 when north-up.
+    pub heading_deg: f64,
+}
+
+/// What a render drew, for writers of more files into the site: the orthomosaic and
+/// label raster over the grid extent, and the cameras with their images' geometry.
+pub struct Surface<'a> {
+    pub spec: &'a RenderSpec,
+    /// In `cameras.csv`'s order.
+    pub cameras: Vec<Camera>,
+    geo: &'a Geometry,
+    rgb: &'a [u8],
+    labels: &'a [u8],
+    shots: &'a [Shot],
+}
+
+impl Surface<'_> {
+    /// Side of the orthomosaic and label raster in pixels.
+    pub fn ortho_px(&self) -> usize {
+        self.geo.n
+    }
+    pub fn px_per_m(&self) -> f64 {
+        self.geo.ppm
+    }
+    /// Row `j` (from the north) of the orthomosaic: RGB, [`Self::ortho_px`] pixels.
+    pub fn ortho_row(&self, j: usize) -> &[u8] {
+        let g = self.geo;
+        let start = ((g.margin + j) * g.side + g.margin) * 3;
+        &self.rgb[start..start + g.n * 3]
+    }
+    /// Row `j` (from the north) of the label raster (`labels.png`).
+    pub fn label_row(&self, j: usize) -> &[u8] {
+        let g = self.geo;
+        let start = (g.margin + j) * g.side + g.margin;
+        &self.labels[start..start + g.n]
+    }
+    /// The label under the centre of pixel (`u`, `v`) of camera `index`'s image: the label
+    /// raster's pixel that holds the point of the ground that pixel shows (the label
+    /// raster extends past the grid, so every image pixel has one).
+    pub fn label_under(&self, index: usize, u: usize, v: usize) -> u8 {
+        let (cx, cy) = self.shots[index].canvas_point(self.spec.image_px, u, v);
+        let g = self.geo;
+        let clamp = |p: f64| (p.floor().max(0.0) as usize).min(g.side - 1);
+        self.labels[clamp(cy) * g.side + clamp(cx)]
+    }
+}
+
+/// Renders the site directory into `out`, as [`render_site`], and, where `extra` is given,
+/// calls it with what was drawn once the images are written and before `cameras.csv` and
+/// `site.toml`, so that what it writes is in place when the site is complete.
+pub fn render_site_with(
+    spec: &RenderSpec,
+    out: &Path,
+    extra: Option<&mut dyn FnMut(&Surface) -> Result<()>>,
+) -> Result<Rendered> {
     spec.validate()?;
     let mut synth = SyntheticSpec::new(spec.kind);
     synth.seed = spec.seed;
@@ -230,11 +346,22 @@ pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
     let (rgb, labels) = paint(spec, &plan, &geo);
     lap("paint");
     write_rasters(spec, &geo, &rgb, &labels, out)?;
-    drop(labels);
     lap("rasters");
     let cameras = place_cameras(spec, &geo);
     write_images(spec, &geo, &rgb, &cameras, &image_dir)?;
     lap("images");
+    if let Some(extra) = extra {
+        extra(&Surface {
+            spec,
+            cameras: cameras.iter().map(|s| s.camera(spec, &geo)).collect(),
+            geo: &geo,
+            rgb: &rgb,
+            labels: &labels,
+            shots: &cameras,
+        })?;
+        lap("export");
+    }
+    drop(labels);
     // site.toml last: a directory that has one is complete.
     write_atomic(
         &out.join("cameras.csv"),

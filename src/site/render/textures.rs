@@ -27,8 +27,13 @@ pub(super) struct Lattice {
 
 impl Lattice {
     pub(super) fn new(plan: &GroundPlan, geo: &Geometry, seed: u64, drift: f32) -> Lattice {
-        let origin = geo.metres(0) - LOGIT_LATTICE_M;
-        let n = ((geo.side as f64 / geo.ppm) / LOGIT_LATTICE_M).ceil() as usize + 3;
+        // Anchored at the north-up canvas's corner, and reaching back whole lattice steps
+        // over a wider margin, so the points (and the reef) do not move with the margin.
+        let north_up = (0.5 - geo.north_up_margin as f64) / geo.ppm;
+        let wider = (geo.margin - geo.north_up_margin) as f64 / geo.ppm;
+        let back = (wider / LOGIT_LATTICE_M).ceil() as usize;
+        let origin = north_up - LOGIT_LATTICE_M * (1 + back) as f64;
+        let n = ((geo.side as f64 / geo.ppm) / LOGIT_LATTICE_M).ceil() as usize + 3 + back;
         let style = plan.style_scale_m() as f32;
         let values = (0..n * n)
             .into_par_iter()
