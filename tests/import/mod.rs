@@ -5,6 +5,7 @@ mod export;
 mod gdal;
 mod geotiff;
 mod metashape;
+mod roundtrip;
 mod site;
 mod taglab;
 
