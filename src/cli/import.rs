@@ -232,6 +232,12 @@ fn metashape(a: &MetashapeArgs) -> anyhow::Result<()> {
     } else {
         println!("no ground truth: the site serves the vehicle and the label page, not rewards");
     }
+    let phases: Vec<String> = s
+        .phases
+        .iter()
+        .map(|(what, secs)| format!("{what} {secs:.1} s"))
+        .collect();
+    println!("time: {}", phases.join(", "));
     Ok(())
 }
 

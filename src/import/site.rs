@@ -158,6 +158,30 @@ pub struct ImportSummary {
     pub labels_px: Option<(usize, usize)>,
     pub classes: Vec<ClassSummary>,
     pub warnings: Vec<String>,
+    /// Where the time went: each phase's name and wall seconds, in order.
+    pub phases: Vec<(&'static str, f64)>,
+}
+
+/// Wall time per phase.
+struct Laps {
+    last: std::time::Instant,
+    phases: Vec<(&'static str, f64)>,
+}
+
+impl Laps {
+    fn start() -> Self {
+        Self {
+            last: std::time::Instant::now(),
+            phases: Vec::new(),
+        }
+    }
+
+    fn lap(&mut self, phase: &'static str) {
+        let now = std::time::Instant::now();
+        self.phases
+            .push((phase, now.duration_since(self.last).as_secs_f64()));
+        self.last = now;
+    }
 }
 
 /// Builds the site and writes it to `cfg.out`; `notice` hears about recovered outputs.
@@ -165,8 +189,11 @@ pub fn import_metashape(
     cfg: &MetashapeImport,
     notice: &mut dyn FnMut(String),
 ) -> Result<ImportSummary> {
-    let plan = plan(cfg)?;
+    let mut laps = Laps::start();
+    let mut plan = plan(cfg, &mut laps)?;
     write_site(cfg, &plan, notice)?;
+    laps.lap("write");
+    plan.summary.phases = laps.phases;
     Ok(plan.summary)
 }
 
@@ -196,7 +223,7 @@ struct Extent {
     height: f64,
 }
 
-fn plan(cfg: &MetashapeImport) -> Result<Plan> {
+fn plan(cfg: &MetashapeImport, laps: &mut Laps) -> Result<Plan> {
     check_settings(cfg)?;
     let mut inputs: Vec<&Path> = vec![&cfg.cameras, &cfg.images, &cfg.ortho];
     if let Floor::Dem(d) = &cfg.floor {
@@ -278,6 +305,7 @@ fn plan(cfg: &MetashapeImport) -> Result<Plan> {
         .map_err(in_file(&cfg.cameras))?;
         prints.push(f);
     }
+    laps.lap("cameras and footprints");
     let mut sides: Vec<f64> = prints.iter().map(|f| f.side_m).collect();
     sides.sort_by(f64::total_cmp);
     let median = if sides.len() % 2 == 1 {
@@ -417,7 +445,9 @@ fn plan(cfg: &MetashapeImport) -> Result<Plan> {
         }
     };
     let substrate = substrate_values(cfg, truth.as_ref())?;
+    laps.lap("ground truth");
     let thumb = thumbnail(&mut ortho, &info, offset, span_x, span_y)?;
+    laps.lap("thumbnail");
     let name = site_name(&cfg.out);
     let toml = site_toml(
         cfg,
@@ -444,6 +474,7 @@ fn plan(cfg: &MetashapeImport) -> Result<Plan> {
             labels_px: labels.as_ref().map(|(w, h, _)| (*w, *h)),
             classes,
             warnings,
+            phases: Vec::new(),
         },
     })
 }
