@@ -317,6 +317,8 @@ fn label_page_in_headless_chromium_clicks_drags_and_saves() {
                 && command.contains(" --sigma 0.45,0.2 "),
             "{command}"
         );
+        // The page fills the window: picking an image scrolled its list, not the page.
+        assert_eq!(eval(&page, "window.scrollY").await, 0, "the page scrolled");
         let png = page
             .screenshot(
                 ScreenshotParams::builder()
