@@ -245,8 +245,18 @@ fn coralnet(a: &CoralnetArgs) -> anyhow::Result<()> {
     println!("wrote clicks files into {}:", s.clicks_dir.display());
     for sp in &s.species {
         println!(
-            "  {}: {} points on {} images; {}.json is {} ({} points)",
-            sp.species, sp.points, sp.images, sp.species, sp.default_image, sp.default_points
+            "  {}: {} points on {} images; {}.json is {} ({} points){}",
+            sp.species,
+            sp.points,
+            sp.images,
+            sp.species,
+            sp.default_image,
+            sp.default_points,
+            if sp.replaced_default {
+                ", replacing the one there"
+            } else {
+                ""
+            }
         );
     }
     if s.outside_crop > 0 {

@@ -47,6 +47,8 @@ pub struct SpeciesClicks {
     /// The default file's image and its points.
     pub default_image: String,
     pub default_points: usize,
+    /// Whether a default file was there before (the label page saves there too).
+    pub replaced_default: bool,
 }
 
 /// What an import of annotations did.
@@ -180,16 +182,16 @@ pub fn import_coralnet(
         staged.commit()?;
         let (cam, n) = best.expect("a species has an image");
         let image = &site.cameras[cam].image;
-        write_atomic(
-            &clicks_dir.join(format!("{name}.json")),
-            clicks_json(image, &images[&cam]).as_bytes(),
-        )?;
+        let default = clicks_dir.join(format!("{name}.json"));
+        let replaced_default = default.exists();
+        write_atomic(&default, clicks_json(image, &images[&cam]).as_bytes())?;
         species.push(SpeciesClicks {
             species: name.clone(),
             images: images.len(),
             points: images.values().map(Vec::len).sum(),
             default_image: image.clone(),
             default_points: n,
+            replaced_default,
         });
     }
     Ok(CoralnetSummary {

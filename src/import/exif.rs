@@ -21,18 +21,29 @@ use std::path::Path;
 
 /// The most bytes read from the start of a JPEG to find its EXIF block and frame header.
 pub const MAX_HEADER_BYTES: u64 = 1 << 20;
+/// What is read first.
+const FIRST_READ_BYTES: u64 = 64 << 10;
 
 /// The pinhole intrinsics of a JPEG from its EXIF focal length; one line naming the file
 /// where it is not a JPEG or has no usable focal length.
 pub fn jpeg_intrinsics(path: &Path) -> Result<Intrinsics> {
     crate::util::inputs::check_regular_file(path, "image", u64::MAX)?;
     let file = std::fs::File::open(path).map_err(|e| Error::io("open image", path, e))?;
+    let bad = |why: &str| Error::format(path, why.to_string());
+    // The first 64 KiB hold both in most files; the rest up to the limit only if not.
+    let mut reader = file.take(MAX_HEADER_BYTES);
     let mut head = Vec::new();
-    file.take(MAX_HEADER_BYTES)
+    (&mut reader)
+        .take(FIRST_READ_BYTES)
         .read_to_end(&mut head)
         .map_err(|e| Error::io("read image", path, e))?;
-    let bad = |why: &str| Error::format(path, why.to_string());
-    let (size, exif) = scan_jpeg(&head).map_err(|w| bad(&w))?;
+    let (mut size, mut exif) = scan_jpeg(&head).map_err(|w| bad(&w))?;
+    if (size.is_none() || exif.is_none()) && head.len() as u64 == FIRST_READ_BYTES {
+        reader
+            .read_to_end(&mut head)
+            .map_err(|e| Error::io("read image", path, e))?;
+        (size, exif) = scan_jpeg(&head).map_err(|w| bad(&w))?;
+    }
     let (w, h) = size.ok_or_else(|| {
         bad("no JPEG frame header in its first MiB (an Export Reference CSV needs JPEG images with EXIF focal lengths; or export the cameras as XML)")
     })?;

@@ -427,10 +427,11 @@ fn plan(cfg: &MetashapeImport) -> Result<Plan> {
         offset,
         truth.is_some().then_some((&classes[..], &substrate[..])),
     );
+    let labels_px = labels.as_ref().map(|(w, h, _)| (*w, *h));
     Ok(Plan {
         toml,
         cameras_csv: csv,
-        labels: labels.clone(),
+        labels,
         thumb,
         summary: ImportSummary {
             out: cfg.out.clone(),
@@ -441,7 +442,7 @@ fn plan(cfg: &MetashapeImport) -> Result<Plan> {
             median_footprint_m: median,
             crs: crs_text,
             offset,
-            labels_px: labels.as_ref().map(|(w, h, _)| (*w, *h)),
+            labels_px,
             classes,
             warnings,
         },

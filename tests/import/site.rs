@@ -493,6 +493,28 @@ fn a_utm_survey_imports_where_gdal_puts_it() {
     assert!(o.status.success(), "site check: {so}\n{se}");
     let j: serde_json::Value = serde_json::from_str(so.trim()).unwrap();
     eprintln!("site check: {j}");
+    // CoralNet points on the imported site (40 × 30 images: the crop is x in [5, 35)).
+    let ann = s.root.join("points.csv");
+    std::fs::write(
+        &ann,
+        "Name,Row,Column,Label\nIMG_0004.JPG,12,20,Acropora\nIMG_0004.JPG,3,2,Acropora\n",
+    )
+    .unwrap();
+    let o = reefscout(&[
+        "import",
+        "coralnet",
+        "--annotations",
+        ann.to_str().unwrap(),
+        "--site",
+        out.to_str().unwrap(),
+    ]);
+    let (so, se) = text(&o);
+    assert!(o.status.success(), "{so}\n{se}");
+    assert!(
+        so.contains("acropora: 1 points on 1 images; acropora.json is IMG_0004.JPG"),
+        "{so}"
+    );
+    assert!(out.join("clicks/acropora/IMG_0004.JPG.json").is_file());
 }
 
 #[test]
@@ -1106,4 +1128,91 @@ fn coralnet_points_become_the_sites_clicks_files() {
         "{e}"
     );
     assert_eq!(std::fs::read_dir(&clicks).unwrap().count(), before);
+}
+
+/// A TagLab project of two dated maps: the pick, the labelled part as the grid, the label
+/// dictionary's order as the values, the display names kept.
+#[test]
+fn a_taglab_project_gives_the_ground_truth_of_its_map() {
+    let Some(s) = Survey::new() else {
+        return;
+    };
+    let project = s.root.join("project.json");
+    std::fs::write(
+        &project,
+        r#"{"labels": {"Sea Star": {"id": "Sea Star", "name": "Sea Star", "fill": [0, 0, 255]},
+                      "Pocillopora": {"id": "Pocillopora", "name": "Pocillopora", "fill": [255, 0, 0]}},
+            "images": [
+              {"id": "2019", "name": "north", "acquisition_date": "2019-05-01", "width": 300, "height": 240, "annotations": []},
+              {"id": "2021", "name": "north", "acquisition_date": "2021-05-01", "width": 300, "height": 240,
+               "annotations": {"regions": [
+                 {"id": 1, "class name": "Pocillopora", "contour": [[40, 40], [200, 40], [200, 180], [40, 180]], "inner contours": []},
+                 {"id": 2, "class name": "Sea Star", "contour": [[100, 100], [150, 100], [150, 150], [100, 150]], "inner contours": []}],
+                 "points": []}}]}"#,
+    )
+    .unwrap();
+    let out = s.root.join("taglab-site");
+    let (p, o) = (project.display().to_string(), out.display().to_string());
+    let o1 = s.import(&["--altitude-m", "2", "--taglab", &p, "--out", &o]);
+    let e = text(&o1).1;
+    assert!(!o1.status.success());
+    assert!(
+        e.contains("the project has 2 maps; pick one with --taglab-map: \"2019\" (north, 2019-05-01), \"2021\""),
+        "{e}"
+    );
+    let o2 = s.import(&[
+        "--altitude-m",
+        "2",
+        "--taglab",
+        &p,
+        "--taglab-map",
+        "2021",
+        "--species",
+        "porites",
+        "--out",
+        &o,
+    ]);
+    let e = text(&o2).1;
+    assert!(e.contains("--species=porites: is not a class of"), "{e}");
+    assert!(e.contains("(its classes: pocillopora, sea-star)"), "{e}");
+    assert!(!out.exists());
+    let ok = s.import(&[
+        "--altitude-m",
+        "2",
+        "--taglab",
+        &p,
+        "--taglab-map",
+        "2021",
+        "--out",
+        &o,
+    ]);
+    let (so, se) = text(&ok);
+    assert!(ok.status.success(), "{so}\n{se}");
+    // Pixel centres (TagLab's integer coordinates) 40..200 × 40..180: 8 × 7 m from
+    // (500002, 8199998), in cells of 0.4 m.
+    let m = manifest(&out);
+    assert_eq!(m["grid"]["cols"].as_integer(), Some(20));
+    assert_eq!(m["grid"]["rows"].as_integer(), Some(18));
+    let off = m["georef"]["offset"].as_array().unwrap();
+    assert!((off[0].as_float().unwrap() - 500_002.0).abs() < 1e-6);
+    assert!((off[1].as_float().unwrap() - (8_199_998.0 - 18.0 * 0.4)).abs() < 1e-5);
+    let gt = &m["ground_truth"];
+    assert_eq!(gt["species"]["pocillopora"].as_integer(), Some(1));
+    assert_eq!(gt["species"]["sea-star"].as_integer(), Some(2));
+    assert_eq!(gt["display"]["sea-star"].as_str(), Some("Sea Star"));
+    assert!(so.contains("ground point outside the grid: 4:"), "{so}");
+    assert_eq!(read_cameras(&out).len(), 9);
+    let labels = image::open(out.join("labels.png")).unwrap().to_luma8();
+    assert_eq!(labels.dimensions(), (160, 144));
+    for (px, py) in labels.enumerate_pixels().map(|(x, y, _)| (x, y)) {
+        let (c, r) = (40 + px, 40 + py);
+        let want = if (100..150).contains(&c) && (100..150).contains(&r) {
+            2
+        } else if r < 180 {
+            1
+        } else {
+            0
+        };
+        assert_eq!(labels.get_pixel(px, py).0[0], want, "({px}, {py})");
+    }
 }
