@@ -19,7 +19,7 @@ pub struct ImportArgs {
 pub enum ImportCommand {
     /// Build a site directory from Metashape's cameras, the orthomosaic and, where given, a
     /// label map or a TagLab project.
-    Metashape(MetashapeArgs),
+    Metashape(Box<MetashapeArgs>),
     /// Write a site's clicks files from CoralNet's point annotations (exemplars, not ground
     /// truth).
     Coralnet(CoralnetArgs),

@@ -69,7 +69,10 @@ pub fn jpeg_intrinsics(path: &Path) -> Result<Intrinsics> {
 
 /// The frame size (from the first SOF marker) and the EXIF payload (APP1 `Exif\0\0`, from
 /// its TIFF header on) of a JPEG's leading bytes.
-fn scan_jpeg(b: &[u8]) -> std::result::Result<(Option<(u32, u32)>, Option<Vec<u8>>), String> {
+/// What a JPEG's leading bytes gave: the frame size and the EXIF payload.
+type JpegHead = (Option<(u32, u32)>, Option<Vec<u8>>);
+
+fn scan_jpeg(b: &[u8]) -> std::result::Result<JpegHead, String> {
     if b.len() < 4 || b[0] != 0xFF || b[1] != 0xD8 {
         return Err("is not a JPEG (an Export Reference CSV needs JPEG images with EXIF focal lengths; or export the cameras as XML)".into());
     }

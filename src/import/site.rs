@@ -187,6 +187,9 @@ struct Pose {
     intrinsics: Option<Intrinsics>,
 }
 
+/// The placed cameras, those left out by reason, and a note on their frame.
+type Poses = (Vec<Pose>, BTreeMap<SkipReason, Vec<String>>, Option<String>);
+
 /// The extent the grid covers, in CRS coordinates.
 #[derive(Debug, Clone, Copy)]
 struct Extent {
@@ -561,11 +564,7 @@ fn site_name(out: &Path) -> String {
 
 /// The cameras in the orthomosaic's CRS, those left out by reason, and a note on the frame
 /// where the file names none.
-fn read_poses(
-    cfg: &MetashapeImport,
-    crs: Crs,
-    ortho: &RasterInfo,
-) -> Result<(Vec<Pose>, BTreeMap<SkipReason, Vec<String>>, Option<String>)> {
+fn read_poses(cfg: &MetashapeImport, crs: Crs, ortho: &RasterInfo) -> Result<Poses> {
     let path = &cfg.cameras;
     check_regular_file(path, "camera file", metashape::MAX_XML_BYTES)?;
     let mut head = [0u8; 512];
