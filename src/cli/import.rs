@@ -19,7 +19,7 @@ pub struct ImportArgs {
 pub enum ImportCommand {
     /// Build a site directory from Metashape's cameras, the orthomosaic and, where given, a
     /// label map or a TagLab project.
-    Metashape(MetashapeArgs),
+    Metashape(Box<MetashapeArgs>),
     /// Write a site's clicks files from CoralNet's point annotations (exemplars, not ground
     /// truth).
     Coralnet(CoralnetArgs),
@@ -251,8 +251,18 @@ fn coralnet(a: &CoralnetArgs) -> anyhow::Result<()> {
     println!("wrote clicks files into {}:", s.clicks_dir.display());
     for sp in &s.species {
         println!(
-            "  {}: {} points on {} images; {}.json is {} ({} points)",
-            sp.species, sp.points, sp.images, sp.species, sp.default_image, sp.default_points
+            "  {}: {} points on {} images; {}.json is {} ({} points){}",
+            sp.species,
+            sp.points,
+            sp.images,
+            sp.species,
+            sp.default_image,
+            sp.default_points,
+            if sp.replaced_default {
+                ", replacing the one there"
+            } else {
+                ""
+            }
         );
     }
     if s.outside_crop > 0 {

@@ -214,6 +214,9 @@ struct Pose {
     intrinsics: Option<Intrinsics>,
 }
 
+/// The placed cameras, those left out by reason, and a note on their frame.
+type Poses = (Vec<Pose>, BTreeMap<SkipReason, Vec<String>>, Option<String>);
+
 /// The extent the grid covers, in CRS coordinates.
 #[derive(Debug, Clone, Copy)]
 struct Extent {
@@ -457,10 +460,11 @@ fn plan(cfg: &MetashapeImport, laps: &mut Laps) -> Result<Plan> {
         offset,
         truth.is_some().then_some((&classes[..], &substrate[..])),
     );
+    let labels_px = labels.as_ref().map(|(w, h, _)| (*w, *h));
     Ok(Plan {
         toml,
         cameras_csv: csv,
-        labels: labels.clone(),
+        labels,
         thumb,
         summary: ImportSummary {
             out: cfg.out.clone(),
@@ -471,7 +475,7 @@ fn plan(cfg: &MetashapeImport, laps: &mut Laps) -> Result<Plan> {
             median_footprint_m: median,
             crs: crs_text,
             offset,
-            labels_px: labels.as_ref().map(|(w, h, _)| (*w, *h)),
+            labels_px,
             classes,
             warnings,
             phases: Vec::new(),
@@ -591,11 +595,7 @@ fn site_name(out: &Path) -> String {
 
 /// The cameras in the orthomosaic's CRS, those left out by reason, and a note on the frame
 /// where the file names none.
-fn read_poses(
-    cfg: &MetashapeImport,
-    crs: Crs,
-    ortho: &RasterInfo,
-) -> Result<(Vec<Pose>, BTreeMap<SkipReason, Vec<String>>, Option<String>)> {
+fn read_poses(cfg: &MetashapeImport, crs: Crs, ortho: &RasterInfo) -> Result<Poses> {
     let path = &cfg.cameras;
     check_regular_file(path, "camera file", metashape::MAX_XML_BYTES)?;
     let mut head = [0u8; 512];
