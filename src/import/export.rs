@@ -16,8 +16,9 @@
 //! - `ortho.tif`: the orthomosaic (`ortho.png`), RGB, in tiles of [`ExportSpec::tile_px`],
 //!   LZW, georeferenced by ModelTiepoint + ModelPixelScale in the UTM CRS
 //!   (ProjectedCSTypeGeoKey); BigTIFF past 2 GiB of pixels;
-//! - `dem.tif`: a Float32 DEM over the same extent at [`DEM_STEP_PX`] orthomosaic pixels a
-//!   pixel, a plane ([`ExportSpec::floor`]), tiled and LZW like the mosaic, with
+//! - `dem.tif`: a Float32 DEM over the same extent at about [`DEM_STEP_PX`] orthomosaic
+//!   pixels a pixel (its side in pixels prime to the mosaic's, so no camera sits on a DEM
+//!   pixel's edge), a plane ([`ExportSpec::floor`]), tiled and LZW like the mosaic, with
 //!   `GDAL_NODATA` = [`DEM_NODATA`] on its north-west pixel (where no camera looks down);
 //! - `taglab.json`: a TagLab project in the layout of December 2022 on (see
 //!   [`crate::import::taglab`]): the label dictionary (display names, fill colours) and one
@@ -56,7 +57,7 @@ use tiff::tags::{
 
 /// The folder, inside the site, that holds the export.
 pub const FOLDER: &str = "metashape";
-/// Orthomosaic pixels per DEM pixel, along each axis.
+/// Orthomosaic pixels per DEM pixel, along each axis, about.
 pub const DEM_STEP_PX: usize = 8;
 /// The DEM's nodata value (`GDAL_NODATA`).
 pub const DEM_NODATA: f32 = -9999.0;
@@ -411,7 +412,12 @@ impl Placement {
         let (crs, zone, north) = e.crs()?;
         let site_m = s.spec.site_m;
         let ortho_px = s.ortho_px();
-        let dem_px = ortho_px.div_ceil(DEM_STEP_PX).max(1);
+        // Prime to the mosaic's side, so that no camera (on the mosaic's pixel grid) sits
+        // on the edge between two DEM pixels, where readers could round either way.
+        let mut dem_px = ortho_px.div_ceil(DEM_STEP_PX).max(2);
+        while gcd(dem_px, ortho_px) != 1 {
+            dem_px += 1;
+        }
         let step = site_m / dem_px as f64;
         let [z0, sx, sy] = e.floor;
         let mut dem: Vec<f32> = (0..dem_px * dem_px)
@@ -516,6 +522,14 @@ impl Placement {
             centre,
             DMat3::from_rotation_z(-heading_deg.to_radians()) * north_up,
         )
+    }
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
     }
 }
 
