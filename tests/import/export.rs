@@ -517,10 +517,6 @@ fn turned_images_show_the_ground_under_their_heading() {
         else {
             continue;
         };
-        eprintln!(
-            "{}: heading {h:.1}: r = {right:.3}, mirrored {mirrored:.3}, opposite {opposite:.3}",
-            cam.image
-        );
         assert!(right > 0.6, "{}: heading {h}: r = {right}", cam.image);
         assert!(
             right > mirrored.max(opposite) + 0.2,
