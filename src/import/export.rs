@@ -31,6 +31,9 @@
 //!   and 3 more on each species the image shows (as an annotator adds points on rare
 //!   targets); `coralnet_codes.csv` (`code,species`) maps the codes to the site's names.
 //!
+//! Site metres are the CRS's grid metres (UTM's scale factor, 0.99994 off Lizard Island, is
+//! not applied to the footprints).
+//!
 //! Class display names are the site's names capitalised ("Gorgonia", "Sand"), so that
 //! [`crate::import::names::slug`] gives the site's names back.
 
@@ -131,12 +134,11 @@ impl ExportSpec {
         };
         let [e, n] = self.offset;
         let far = [e + render.site_m, n + render.site_m];
-        if !(e.is_finite() && n.is_finite())
-            || !(100_000.0..=900_000.0).contains(&e)
-            || !(100_000.0..=900_000.0).contains(&far[0])
-            || !(0.0..=10_000_000.0).contains(&n)
-            || !(0.0..=10_000_000.0).contains(&far[1])
-        {
+        let eastings =
+            (100_000.0..=900_000.0f64).contains(&e) && (100_000.0..=900_000.0).contains(&far[0]);
+        let northings =
+            (0.0..=10_000_000.0f64).contains(&n) && (0.0..=10_000_000.0).contains(&far[1]);
+        if !(eastings && northings) {
             return Err(Error::config(
                 "offset",
                 format!("[{e}, {n}]"),
@@ -211,6 +213,7 @@ pub fn render_and_export(
     export: &ExportSpec,
     out: &Path,
 ) -> Result<(Rendered, Exported)> {
+    // The render's settings, then the export's, before any work.
     spec.canvas_bytes()?;
     export.validate(spec)?;
     let dest = out.join(FOLDER);
@@ -576,41 +579,6 @@ impl Samples {
 /// A tiled, LZW-compressed GeoTIFF of `width` × `height` pixels, written as it is made:
 /// `fill(x0, y0, tile)` fills the tile whose top-left pixel is (x0, y0) (pixels past the
 /// raster's edge stay zero), one row of tiles at a time, compressed in parallel.
-#[allow(clippy::too_many_arguments)]
-fn write_geotiff(
-    path: &Path,
-    width: usize,
-    height: usize,
-    samples: Samples,
-    georef: &Georef,
-    nodata: Option<&str>,
-    tile_px: u32,
-    fill: &(dyn Fn(usize, usize, &mut [u8]) + Sync),
-) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(|e| Error::io("create", path, e))?;
-    let mut w = std::io::BufWriter::new(file);
-    let raw = (width * height * samples.bytes()) as u64;
-    let job = Tiles {
-        width,
-        height,
-        samples,
-        georef,
-        nodata,
-        tile: tile_px as usize,
-        fill,
-    };
-    let done = if raw > BIG_TIFF_FROM {
-        TiffEncoder::new_big(&mut w).and_then(|e| job.write::<TiffKindBig, _>(e))
-    } else {
-        TiffEncoder::new(&mut w).and_then(|e| job.write::<TiffKindStandard, _>(e))
-    };
-    done.map_err(|e| Error::format(path, format!("cannot write GeoTIFF: {e}")))?;
-    let file = w
-        .into_inner()
-        .map_err(|e| Error::io("write", path, e.into_error()))?;
-    file.sync_all().map_err(|e| Error::io("sync", path, e))
-}
-
 struct Tiles<'a> {
     width: usize,
     height: usize,
@@ -622,6 +590,23 @@ struct Tiles<'a> {
 }
 
 impl Tiles<'_> {
+    /// Writes the file (BigTIFF past [`BIG_TIFF_FROM`] bytes of pixels).
+    fn write_file(&self, path: &Path) -> Result<()> {
+        let file = std::fs::File::create(path).map_err(|e| Error::io("create", path, e))?;
+        let mut w = std::io::BufWriter::new(file);
+        let raw = (self.width * self.height * self.samples.bytes()) as u64;
+        let done = if raw > BIG_TIFF_FROM {
+            TiffEncoder::new_big(&mut w).and_then(|e| self.write::<TiffKindBig, _>(e))
+        } else {
+            TiffEncoder::new(&mut w).and_then(|e| self.write::<TiffKindStandard, _>(e))
+        };
+        done.map_err(|e| Error::format(path, format!("cannot write GeoTIFF: {e}")))?;
+        let file = w
+            .into_inner()
+            .map_err(|e| Error::io("write", path, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io("sync", path, e))
+    }
+
     fn write<K: TiffKind, W: Write + Seek>(
         &self,
         mut enc: TiffEncoder<W, K>,
@@ -722,36 +707,35 @@ impl Tiles<'_> {
 fn write_ortho(s: &Surface, place: &Placement, path: &Path) -> Result<()> {
     let n = s.ortho_px();
     let t = place.tile_px as usize;
-    write_geotiff(
-        path,
-        n,
-        n,
-        Samples::Rgb8,
-        &place.ortho_georef(),
-        None,
-        place.tile_px,
-        &|x0, y0, tile| {
+    Tiles {
+        width: n,
+        height: n,
+        samples: Samples::Rgb8,
+        georef: &place.ortho_georef(),
+        nodata: None,
+        tile: t,
+        fill: &|x0, y0, tile| {
             let w = t.min(n - x0);
             for r in 0..t.min(n - y0) {
                 let src = &s.ortho_row(y0 + r)[x0 * 3..(x0 + w) * 3];
                 tile[r * t * 3..r * t * 3 + w * 3].copy_from_slice(src);
             }
         },
-    )
+    }
+    .write_file(path)
 }
 
 fn write_dem(place: &Placement, path: &Path) -> Result<()> {
     let n = place.dem_px;
     let t = place.tile_px as usize;
-    write_geotiff(
-        path,
-        n,
-        n,
-        Samples::Float32,
-        &place.dem_georef(),
-        Some(&format!("{DEM_NODATA}")),
-        place.tile_px,
-        &|x0, y0, tile| {
+    Tiles {
+        width: n,
+        height: n,
+        samples: Samples::Float32,
+        georef: &place.dem_georef(),
+        nodata: Some(&format!("{DEM_NODATA}")),
+        tile: t,
+        fill: &|x0, y0, tile| {
             for r in 0..t.min(n - y0) {
                 for c in 0..t.min(n - x0) {
                     let v = place.dem[(y0 + r) * n + x0 + c];
@@ -760,7 +744,8 @@ fn write_dem(place: &Placement, path: &Path) -> Result<()> {
                 }
             }
         },
-    )
+    }
+    .write_file(path)
 }
 
 /// `<`, `>` and `&` escaped for XML text, and `"` too for an attribute.

@@ -317,13 +317,16 @@ impl Surface<'_> {
     }
 }
 
+/// What [`render_site_with`] calls with the surface it drew.
+pub type SurfaceWriter<'w> = dyn FnMut(&Surface) -> Result<()> + 'w;
+
 /// Renders the site directory into `out`, as [`render_site`], and, where `extra` is given,
 /// calls it with what was drawn once the images are written and before `cameras.csv` and
 /// `site.toml`, so that what it writes is in place when the site is complete.
 pub fn render_site_with(
     spec: &RenderSpec,
     out: &Path,
-    extra: Option<&mut dyn FnMut(&Surface) -> Result<()>>,
+    extra: Option<&mut SurfaceWriter>,
 ) -> Result<Rendered> {
     spec.validate()?;
     let mut synth = SyntheticSpec::new(spec.kind);
