@@ -129,7 +129,8 @@ pub struct GeoTiff {
     decoder: Decoder<BufReader<File>>,
     info: RasterInfo,
     /// Chunks decoded for windowed reads, most recent last, within [`CACHE_BYTES`].
-    cache: Vec<(u32, DecodingResult)>,
+    /// Decoded chunks: index, samples, row stride in pixels.
+    cache: Vec<(u32, DecodingResult, u32)>,
 }
 
 /// The decoded chunks kept for windowed reads (64 MiB; always at least the last one).
@@ -374,8 +375,8 @@ impl GeoTiff {
         )
     }
 
-    /// The row stride, in pixels, of a decoded chunk: a tile's full width (also for the
-    /// partial tiles at the right edge), a strip's data width.
+    /// The row stride, in pixels, a partial 8-bit chunk is decoded at: a tile's full width
+    /// (also for the partial tiles at the right edge), a strip's data width.
     fn stride(&self, index: u32) -> u32 {
         if self.info.tiled {
             self.info.chunk.0
@@ -391,15 +392,17 @@ impl GeoTiff {
         // A partial tile is read whole-width: the tiff crate's row-by-row read of one stops
         // short on LZW tiles whose codes expand far (flat areas, a mosaic's nodata border),
         // with "no lzw end code found".
+        let bits = self
+            .decoder
+            .colortype()
+            .map(|c| c.bit_depth() as usize)
+            .unwrap_or(8);
+        // Only 8-bit chunks go through the byte buffer; wider samples keep their type.
+        let stride = if bits == 8 { stride } else { w };
         let read = if stride == w {
             self.decoder.read_chunk(index)
         } else {
-            let bits = self
-                .decoder
-                .colortype()
-                .map(|c| c.bit_depth() as usize)
-                .unwrap_or(8);
-            let row_bytes = stride as usize * self.info.bands as usize * bits.div_ceil(8);
+            let row_bytes = stride as usize * self.info.bands as usize;
             let mut data = DecodingResult::U8(Vec::new());
             self.decoder
                 .read_chunk_to_buffer(&mut data, index, row_bytes)
@@ -529,19 +532,19 @@ impl GeoTiff {
                 self.cache.push(hit);
             }
             None => {
-                let (_, _, data) = self.decode(index)?;
+                let (stride, _, data) = self.decode(index)?;
                 let bytes = result_bytes;
                 let mut total =
                     bytes(&data) + self.cache.iter().map(|c| bytes(&c.1)).sum::<usize>();
                 while total > CACHE_BYTES && !self.cache.is_empty() {
                     total -= bytes(&self.cache.remove(0).1);
                 }
-                self.cache.push((index, data));
+                self.cache.push((index, data, stride));
             }
         }
         let (x0, y0) = self.chunk_origin(index);
-        let cw = self.stride(index);
-        let data = &self.cache.last().expect("pushed above").1;
+        let data = &self.cache.last().expect("pushed above");
+        let (cw, data) = (data.2, &data.1);
         let i =
             (((row - y0) * cw + (col - x0)) as usize) * self.info.bands as usize + band as usize;
         let v = sample(data, i);

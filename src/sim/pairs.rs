@@ -16,8 +16,8 @@ use crate::score::decide::{max_cosine_f64, sq_norm_f64};
 #[cfg(doc)]
 use crate::score::exact_class_scores;
 use crate::score::{decide, decide_exact, ExemplarSet, Job, ScoreEngine};
-use crate::site::blocks::SubBlocks;
 use crate::site::Site;
+use crate::survey::blocks::SubBlocks;
 use crate::survey::clicks::Clicks;
 use crate::survey::context::{SampleBank, SampleId};
 use crate::survey::planner::{BLOCKS, CENTRE_BLOCK, SPLIT};
@@ -94,7 +94,7 @@ impl<'a> PairCache<'a> {
             })
             .collect();
         let target_scores = engine.class_maxima(store, &jobs)?.concat();
-        let blocks = site.sub_blocks(SPLIT)?;
+        let blocks = SubBlocks::for_images(store.patches(), SPLIT, &site.images)?;
         let target_sq = target
             .raw()
             .chunks_exact(store.dim())

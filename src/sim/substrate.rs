@@ -2,8 +2,8 @@
 //! embeddings and substrate labels (ridge regression on unit embeddings), whose hard-
 //! substrate counts per sub-block stand in for a manual definition of context.
 
-use crate::site::blocks::NO_BLOCK;
 use crate::site::Site;
+use crate::survey::blocks::{SubBlocks, NO_BLOCK};
 use crate::{Error, Result};
 use rand::Rng;
 use rayon::prelude::*;
@@ -113,7 +113,7 @@ impl SubstrateHead {
 
     /// Hard-substrate patches per sub-block of every image, `[images, split·split]`.
     pub fn block_counts(&self, site: &Site, split: usize) -> Result<Vec<u32>> {
-        let blocks = site.sub_blocks(split)?;
+        let blocks = SubBlocks::for_images(site.store.patches(), split, &site.images)?;
         let per_image: Vec<Vec<u32>> = (0..site.store.images())
             .into_par_iter()
             .map(|img| {

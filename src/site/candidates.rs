@@ -2,7 +2,7 @@
 //! cell's candidates are every image whose footprint covers its centre; the candidate rule
 //! says which of them one visit observes.
 
-use super::blocks::site_to_image;
+use super::heading::site_to_image;
 use super::{Grid, ImageMeta};
 use crate::util::choice::named_choice;
 use rand::Rng;

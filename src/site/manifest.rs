@@ -26,7 +26,7 @@
 //! corner), as [`Grid::centre`] does. A cell is a coverage hole when the Euclidean distance
 //! from its centre to its candidate image's centre exceeds half that image's footprint.
 
-use super::blocks::{image_to_site, normalise_heading, site_to_image};
+use super::heading::{image_to_site, normalise_heading, site_to_image};
 use super::{candidate_images, Covering, Grid, ImageMeta, Site};
 use crate::store::PatchStore;
 use crate::{Error, Result};

@@ -5,9 +5,9 @@
 //! the synthetic reef ([`synthetic`]) or from a site directory of imagery ([`manifest`]);
 //! [`render`] draws the synthetic reef as such a directory.
 
-pub mod blocks;
 pub mod candidates;
 pub mod grid;
+pub mod heading;
 pub mod manifest;
 pub mod render;
 pub mod synthetic;
@@ -117,16 +117,6 @@ impl Site {
     /// Total ground-truth area of one species over the site.
     pub fn gt_total(&self, species: usize) -> f64 {
         (0..self.grid.cells()).map(|c| self.gt(c, species)).sum()
-    }
-
-    /// The sub-block of each patch of each image, by the images' headings.
-    pub fn sub_blocks(&self, split: usize) -> Result<blocks::SubBlocks> {
-        let side = crate::store::grid_side(
-            &format!("store of site {}", self.name),
-            self.store.patches(),
-        )?;
-        let headings: Vec<f64> = self.images.iter().map(|im| im.heading_deg).collect();
-        Ok(blocks::SubBlocks::for_headings(side, split, &headings))
     }
 
     /// Ground-truth coverage (0..=1) of a patch by a species.

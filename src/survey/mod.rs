@@ -2,6 +2,7 @@
 //! label page all drive, the context buffer (Eq. 9–11), the scorer seam, the policies and
 //! their planners. Nothing here reads ground truth.
 
+pub mod blocks;
 pub mod clicks;
 pub mod context;
 pub mod core;

@@ -4,10 +4,10 @@
 //! and embeddings, for the vehicle and the label page) and the simulator's pair cache, which
 //! shares (sample, image) scores across trials.
 
+use super::blocks::{SubBlocks, NO_BLOCK};
 use super::context::{SampleBank, SampleId, TARGET_CLASS};
 use super::planner::{BlockCounts, BLOCKS, SPLIT};
 use crate::score::{ExemplarSet, Job, ScoreEngine, ScoreParams};
-use crate::site::blocks::{SubBlocks, NO_BLOCK};
 use crate::store::{grid_side, PatchStore};
 use crate::util::seeds::Key;
 use crate::{Error, Result};

@@ -165,24 +165,7 @@ pub fn check_folder_writes(
     check_folder_output(flag, out, &[])
 }
 
-/// Whether this process may create files in `dir`: asks the kernel (write and search
-/// permission, on a file system mounted writable) without creating anything, since a probe
-/// file would be left behind by a kill at the wrong moment.
-#[cfg(unix)]
-fn probe_writable(dir: &Path) -> std::io::Result<()> {
-    use std::os::unix::ffi::OsStrExt;
-    let path = std::ffi::CString::new(dir.as_os_str().as_bytes())
-        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-    // SAFETY: `path` is a NUL-terminated string that outlives the call.
-    if unsafe { libc::access(path.as_ptr(), libc::W_OK | libc::X_OK) } == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
-}
-
-/// Creates and removes a probe file in `dir`: where the kernel cannot be asked.
-#[cfg(not(unix))]
+/// Creates and removes a probe file in `dir`: the one sure test that it can be written.
 fn probe_writable(dir: &Path) -> std::io::Result<()> {
     let probe = dir.join(format!(".reefscout-probe-{}.tmp", std::process::id()));
     std::fs::OpenOptions::new()

@@ -115,6 +115,11 @@ fn library_defaults() -> BTreeMap<(String, String), String> {
         ("simulate", "--backend", backend.clone()),
         ("simulate", "--seed", seed.clone()),
         ("simulate", "--sigma", sigma_text.clone()),
+        (
+            "simulate",
+            "--candidates",
+            name(reefscout::site::CandidateRule::default()),
+        ),
         ("online", "--policy", VEHICLE_POLICY.to_string()),
         ("online", "--seed", seed.clone()),
         ("online", "--trial", usize::default().to_string()),

@@ -9,6 +9,9 @@
 //! image's totals, but in none of the cells around it.
 
 use crate::score::{block_bounds, block_of_patch};
+use crate::site::heading::normalise_heading;
+use crate::site::ImageMeta;
+use crate::Result;
 use std::collections::HashMap;
 
 /// The sub-block of a patch that lies in none.
@@ -51,21 +54,18 @@ impl SubBlocks {
         out
     }
 
+    /// The tables of images of `patches` patches each, by their headings.
+    pub fn for_images(patches: usize, split: usize, images: &[ImageMeta]) -> Result<Self> {
+        let side = crate::store::grid_side("image patches", patches)?;
+        let headings: Vec<f64> = images.iter().map(|im| im.heading_deg).collect();
+        Ok(Self::for_headings(side, split, &headings))
+    }
+
     /// The table of `image`; images past the headings given (the vehicle's own) are
     /// north-up.
     pub fn of(&self, image: usize) -> &[u32] {
         let t = self.of_image.get(image).copied().unwrap_or(0);
         &self.tables[t as usize]
-    }
-}
-
-/// A heading in [0, 360).
-pub fn normalise_heading(h: f64) -> f64 {
-    let h = h.rem_euclid(360.0);
-    if h >= 360.0 {
-        0.0
-    } else {
-        h
     }
 }
 
@@ -96,19 +96,6 @@ pub fn turned_block_of_patch(side: usize, split: usize, heading_deg: f64) -> Vec
         }
     }
     out
-}
-
-/// The offset of image point (u right, v down) in site axes (east, south), for an image
-/// whose top edge points along `heading_deg`.
-pub fn image_to_site(heading_deg: f64, u: f64, v: f64) -> (f64, f64) {
-    let (sin, cos) = heading_deg.to_radians().sin_cos();
-    (u * cos - v * sin, u * sin + v * cos)
-}
-
-/// The inverse of [`image_to_site`]: a site offset (east, south) in image axes (u, v).
-pub fn site_to_image(heading_deg: f64, east: f64, south: f64) -> (f64, f64) {
-    let (sin, cos) = heading_deg.to_radians().sin_cos();
-    (east * cos + south * sin, -east * sin + south * cos)
 }
 
 #[cfg(test)]
@@ -151,12 +138,7 @@ mod tests {
     }
 
     #[test]
-    fn the_two_frames_invert() {
-        for h in [0.0, 17.0, 90.0, 233.5] {
-            let (e, s) = image_to_site(h, 0.3, -1.2);
-            let (u, v) = site_to_image(h, e, s);
-            assert!((u - 0.3).abs() < 1e-12 && (v + 1.2).abs() < 1e-12);
-        }
+    fn equal_headings_share_a_table() {
         let shared = SubBlocks::for_headings(5, 3, &[0.0, 90.0, 450.0, 360.0]);
         assert_eq!(shared.tables.len(), 2);
         assert_eq!(shared.of(2), shared.of(1));
