@@ -114,8 +114,8 @@ mod tests {
         // Heading 90°: the image's top edge points east, so its top row lies in the east
         // column of sub-blocks, its left column in the north row.
         let t = turned_block_of_patch(9, 3, 90.0);
-        for c in 0..9 {
-            assert_eq!(t[c] % 3, 2, "top-row patch {c}");
+        for (c, b) in t.iter().take(9).enumerate() {
+            assert_eq!(b % 3, 2, "top-row patch {c}");
         }
         for r in 0..9 {
             assert_eq!(t[r * 9] / 3, 0, "left-column patch {r}");
