@@ -4,7 +4,7 @@
 
 use super::noise::{scale, to_u8, Rgb};
 use super::{Camera, Geometry, Headings, RenderSpec};
-use crate::site::manifest::CAMERAS_HEADER;
+use crate::site::manifest::{CAMERAS_HEADER, CAMERAS_HEADER_HEADING};
 use crate::util::atomic::write_atomic;
 use crate::{Error, Result};
 use image::codecs::jpeg::JpegEncoder;
@@ -43,8 +43,8 @@ impl Shot {
         )
     }
 
-    /// The camera as `cameras.csv` gives it.
-    pub(super) fn camera(&self, spec: &RenderSpec, geo: &Geometry) -> Camera {
+    /// The camera as row `index` of `cameras.csv` gives it.
+    pub(super) fn camera(&self, spec: &RenderSpec, geo: &Geometry, index: usize) -> Camera {
         let half = spec.image_px as f64 / 2.0;
         let y_south = (self.y0 as f64 + half - geo.margin as f64) / geo.ppm;
         Camera {
@@ -53,6 +53,7 @@ impl Shot {
             y: spec.site_m - y_south,
             footprint_m: spec.image_px as f64 / geo.ppm,
             heading_deg: self.heading_deg,
+            line: index + 2,
         }
     }
 }
@@ -194,12 +195,12 @@ fn bilinear(rgb: &[u8], side: usize, x: f64, y: f64, out: &mut [f32]) {
 pub(super) fn cameras_csv(spec: &RenderSpec, geo: &Geometry, shots: &[Shot]) -> String {
     let turned = spec.headings != Headings::NorthUp;
     let mut out = if turned {
-        format!("{CAMERAS_HEADER},heading_deg\n")
+        format!("{CAMERAS_HEADER_HEADING}\n")
     } else {
         format!("{CAMERAS_HEADER}\n")
     };
-    for s in shots {
-        let c = s.camera(spec, geo);
+    for (i, s) in shots.iter().enumerate() {
+        let c = s.camera(spec, geo, i);
         let _ = write!(
             out,
             "{},{:.6},{:.6},{:.6}",

@@ -260,19 +260,8 @@ pub fn render_site(spec: &RenderSpec, out: &Path) -> Result<Rendered> {
     render_site_with(spec, out, None)
 }
 
-/// A camera of a render, as `cameras.csv` gives it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Camera {
-    /// The image's file name in `images/`.
-    pub image: String,
-    /// The image centre in site metres (origin at the grid's south-west corner, y north).
-    pub x: f64,
-    pub y: f64,
-    /// Side of the image's square footprint in metres.
-    pub footprint_m: f64,
-    /// Bearing of the image's top edge, clockwise from +y, in [0, 360); 0 when north-up.
-    pub heading_deg: f64,
-}
+/// A camera of a render: a row of its `cameras.csv`.
+pub use crate::site::manifest::Camera;
 
 /// What a render drew, for writers of more files into the site: the orthomosaic and
 /// label raster over the grid extent, and the cameras with their images' geometry.
@@ -356,7 +345,11 @@ pub fn render_site_with(
     if let Some(extra) = extra {
         extra(&Surface {
             spec,
-            cameras: cameras.iter().map(|s| s.camera(spec, &geo)).collect(),
+            cameras: cameras
+                .iter()
+                .enumerate()
+                .map(|(i, s)| s.camera(spec, &geo, i))
+                .collect(),
             geo: &geo,
             rgb: &rgb,
             labels: &labels,
