@@ -42,6 +42,7 @@ use crate::import::metashape::{self, Intrinsics, SkipReason, WorldFrame};
 use crate::import::names::{slug, slugs};
 use crate::import::reference::{self, Angles};
 use crate::import::taglab::{self, EMPTY_CLASS};
+use crate::site::heading::written_heading;
 use crate::site::manifest::{check_name, MAX_GRID_SIDE, MAX_RASTER_FILE_BYTES, SITE_TOML};
 use crate::site::render::RenderSpec;
 use crate::site::Grid;
@@ -385,7 +386,7 @@ fn plan(cfg: &MetashapeImport, laps: &mut Laps) -> Result<Plan> {
             num(x),
             num(y),
             num(f.side_m),
-            num(heading(f.heading_deg))
+            num(written_heading(f.heading_deg))
         );
     }
     if placed == 0 {
@@ -552,16 +553,6 @@ fn in_file(path: &Path) -> impl Fn(Error) -> Error + '_ {
 fn num(v: f64) -> String {
     let r = (v * 1e6).round() / 1e6 + 0.0;
     format!("{r}")
-}
-
-/// A heading in [0, 360) after [`num`]'s rounding.
-fn heading(deg: f64) -> f64 {
-    let h = (deg.rem_euclid(360.0) * 1e6).round() / 1e6;
-    if h >= 360.0 {
-        0.0
-    } else {
-        h
-    }
 }
 
 /// The orthomosaic's CRS as `[georef] crs` writes it.
@@ -1463,8 +1454,8 @@ mod tests {
         assert_eq!(v["k"].as_str(), Some("Sea \"Star\"\t/x"));
         assert_eq!(num(-0.0000001), "0");
         assert_eq!(num(1.23456789), "1.234568");
-        assert_eq!(heading(-1e-9), 0.0);
-        assert_eq!(heading(-90.0), 270.0);
+        assert_eq!(written_heading(-1e-9), 0.0);
+        assert_eq!(written_heading(-90.0), 270.0);
     }
 
     #[test]

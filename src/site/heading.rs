@@ -11,6 +11,11 @@ pub fn normalise_heading(h: f64) -> f64 {
     }
 }
 
+/// A heading as `cameras.csv` writes it: in [0, 360), to the micro-degree.
+pub fn written_heading(h: f64) -> f64 {
+    normalise_heading((normalise_heading(h) * 1e6).round() / 1e6)
+}
+
 /// The offset of image point (u right, v down) in site axes (east, south), for an image
 /// whose top edge points along `heading_deg`.
 pub fn image_to_site(heading_deg: f64, u: f64, v: f64) -> (f64, f64) {
@@ -37,5 +42,8 @@ mod tests {
         }
         assert_eq!(normalise_heading(-90.0), 270.0);
         assert_eq!(normalise_heading(720.0), 0.0);
+        assert_eq!(written_heading(-1e-9), 0.0);
+        assert_eq!(written_heading(359.9999999), 0.0);
+        assert_eq!(written_heading(12.34567891), 12.345679);
     }
 }

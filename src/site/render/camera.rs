@@ -62,12 +62,7 @@ impl Shot {
 /// micro-degree that `cameras.csv` writes, so the image is turned by what the file says.
 fn heading(seed: u64, index: usize) -> f64 {
     let mut rng = crate::util::seeds::stream(seed, HEADING_STREAM, index as u64);
-    let h = (rng.random_range(0.0..360.0f64) * 1e6).round() / 1e6;
-    if h >= 360.0 {
-        0.0
-    } else {
-        h
-    }
+    crate::site::heading::written_heading(rng.random_range(0.0..360.0f64))
 }
 
 /// One camera per cell centre, row-major, jittered by up to `jitter_m` and snapped to the
