@@ -49,6 +49,7 @@ use crate::site::Grid;
 use crate::util::atomic::write_atomic;
 use crate::util::folder::StagedFolder;
 use crate::util::inputs::{check_regular_file, decoder_limits, MAX_IMAGE_SIDE};
+use crate::util::laps::Laps;
 use crate::{Error, Result};
 use glam::{DMat3, DVec3};
 use std::collections::{BTreeMap, HashMap};
@@ -163,28 +164,6 @@ pub struct ImportSummary {
     pub phases: Vec<(&'static str, f64)>,
 }
 
-/// Wall time per phase.
-struct Laps {
-    last: std::time::Instant,
-    phases: Vec<(&'static str, f64)>,
-}
-
-impl Laps {
-    fn start() -> Self {
-        Self {
-            last: std::time::Instant::now(),
-            phases: Vec::new(),
-        }
-    }
-
-    fn lap(&mut self, phase: &'static str) {
-        let now = std::time::Instant::now();
-        self.phases
-            .push((phase, now.duration_since(self.last).as_secs_f64()));
-        self.last = now;
-    }
-}
-
 /// Builds the site and writes it to `cfg.out`; `notice` hears about recovered outputs.
 pub fn import_metashape(
     cfg: &MetashapeImport,
@@ -194,7 +173,7 @@ pub fn import_metashape(
     let mut plan = plan(cfg, &mut laps)?;
     write_site(cfg, &plan, notice)?;
     laps.lap("write");
-    plan.summary.phases = laps.phases;
+    plan.summary.phases = laps.into_phases();
     Ok(plan.summary)
 }
 

@@ -329,19 +329,14 @@ pub fn render_site_with(
     std::fs::create_dir_all(&image_dir)
         .map_err(|e| Error::io("create directory", &image_dir, e))?;
 
-    let mut timings = Vec::new();
-    let mut clock = std::time::Instant::now();
-    let mut lap = |name: &'static str| {
-        timings.push((name, clock.elapsed().as_secs_f64()));
-        clock = std::time::Instant::now();
-    };
+    let mut laps = crate::util::laps::Laps::start();
     let (rgb, labels) = paint(spec, &plan, &geo);
-    lap("paint");
+    laps.lap("paint");
     write_rasters(spec, &geo, &rgb, &labels, out)?;
-    lap("rasters");
+    laps.lap("rasters");
     let cameras = place_cameras(spec, &geo);
     write_images(spec, &geo, &rgb, &cameras, &image_dir)?;
-    lap("images");
+    laps.lap("images");
     if let Some(extra) = extra {
         extra(&Surface {
             spec,
@@ -355,7 +350,7 @@ pub fn render_site_with(
             labels: &labels,
             shots: &cameras,
         })?;
-        lap("export");
+        laps.lap("export");
     }
     drop(labels);
     // site.toml last: a directory that has one is complete.
@@ -370,7 +365,7 @@ pub fn render_site_with(
         px_per_m: geo.ppm,
         images: cameras.len(),
         colonies: plan.colonies().len(),
-        timings,
+        timings: laps.into_phases(),
     })
 }
 
